@@ -1,0 +1,1 @@
+"""Swarm algorithms written against ``hail``'s mobility agent only."""

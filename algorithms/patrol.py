@@ -1,0 +1,63 @@
+"""Patrol: every vehicle flies the same polygon of waypoints, spread evenly around it.
+
+The smallest complete algorithm: goto, arrival, recorder, and riding out the
+gate (when Autonomy Mode goes off it waits and resumes from where it was).
+"""
+
+from __future__ import annotations
+
+import asyncio
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from hail import Algorithm, AlgorithmContext, CommandCancelled, CommandRejected, Reason
+
+
+class PatrolParams(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    waypoints: list[tuple[float, float]] = Field(min_length=2)  # local (x east, y north) metres
+    speed_m_s: float = Field(gt=0)
+    tolerance_m: float = Field(default=0.2, gt=0)
+    leg_timeout_s: float = Field(default=600.0, gt=0)
+
+
+class Patrol(Algorithm):
+    Params = PatrolParams
+
+    def __init__(self, params: PatrolParams):
+        super().__init__(params)
+        self.arrivals: dict[str, int] = {}
+        self.rejections: dict[str, int] = {}
+
+    async def run(self, ctx: AlgorithmContext) -> None:
+        n = len(ctx.agents)
+        await asyncio.gather(*(self._patrol(ctx, agent, k * len(self.params.waypoints) // n)
+                               for k, agent in enumerate(ctx.agents)))
+
+    async def _patrol(self, ctx: AlgorithmContext, agent, first: int) -> None:
+        p = self.params
+        self.arrivals[agent.id] = 0
+        i = first
+        await agent.wait_autonomous()
+        altitude_m = agent.state.position.z  # keep the launch layer
+        while True:
+            x, y = p.waypoints[i % len(p.waypoints)]
+            try:
+                cmd = await agent.goto((x, y, altitude_m), speed_m_s=p.speed_m_s)
+                ctx.recorder.record("requested_speed_m_s", p.speed_m_s, agent.id)
+                await cmd.arrived(p.tolerance_m, p.leg_timeout_s)
+            except (CommandCancelled, CommandRejected) as exc:
+                self.rejections[exc.reason.value] = self.rejections.get(exc.reason.value, 0) + 1
+                if exc.reason not in (Reason.CANCELLED, Reason.NOT_AUTONOMOUS, Reason.NOT_READY):
+                    raise
+                await agent.wait_autonomous()
+                continue
+            self.arrivals[agent.id] += 1
+            ctx.recorder.record("waypoint", i % len(p.waypoints), agent.id)
+            i += 1
+
+    def summary(self) -> dict:
+        out = {"arrivals": dict(self.arrivals), "total_arrivals": sum(self.arrivals.values())}
+        if self.rejections:
+            out["rejections"] = dict(self.rejections)
+        return out

@@ -1,0 +1,1 @@
+"""Vehicle drivers shipped with HAIL."""

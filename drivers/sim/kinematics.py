@@ -1,0 +1,180 @@
+"""Analytic motion: piecewise constant-acceleration segments and the planners that build them.
+
+Pure functions of time with no event loop, so the simulator evaluates a vehicle
+only when asked and vehicle emulators can reuse the same planners. Every planner
+ends its Motion with an open-ended segment (the steady state that follows the
+manoeuvre); ``end_time_s`` is when that steady state begins.
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from dataclasses import dataclass
+
+from hail.types import Vec3
+
+INF = math.inf
+_STILL = Vec3()
+
+
+@dataclass(frozen=True, slots=True)
+class Segment:
+    """Constant acceleration ``a`` from ``t0_s`` (at ``p0`` moving at ``v0``) until ``t1_s``."""
+
+    t0_s: float
+    p0: Vec3
+    v0: Vec3
+    a: Vec3
+    t1_s: float = INF
+
+    def _dt(self, t_s: float) -> float:
+        return min(max(t_s, self.t0_s), self.t1_s) - self.t0_s
+
+    def position_at(self, t_s: float) -> Vec3:
+        dt = self._dt(t_s)
+        # With v0 = a = 0 this returns p0 bit-for-bit, which makes arrivals exact.
+        return Vec3(*(p + v * dt + 0.5 * a * dt * dt for p, v, a in zip(self.p0, self.v0, self.a)))
+
+    def velocity_at(self, t_s: float) -> Vec3:
+        dt = self._dt(t_s)
+        return Vec3(*(v + a * dt for v, a in zip(self.v0, self.a)))
+
+
+@dataclass(frozen=True, slots=True)
+class Motion:
+    """Contiguous segments, earliest first. Before the first one the vehicle is at its start;
+    after a finite last one it stays still at that segment's end."""
+
+    segments: tuple[Segment, ...]
+
+    def __post_init__(self):
+        if not self.segments:
+            raise ValueError("a Motion needs at least one segment")
+
+    @property
+    def start_time_s(self) -> float:
+        return self.segments[0].t0_s
+
+    @property
+    def end_time_s(self) -> float:
+        last = self.segments[-1]
+        return last.t0_s if math.isinf(last.t1_s) else last.t1_s
+
+    def _segment(self, t_s: float, left: bool) -> Segment:
+        find = bisect.bisect_left if left else bisect.bisect_right
+        i = find(self.segments, t_s, key=lambda s: s.t0_s) - 1
+        return self.segments[max(i, 0)]
+
+    def position_at(self, t_s: float) -> Vec3:
+        return self._segment(t_s, left=False).position_at(t_s)
+
+    def velocity_at(self, t_s: float, left: bool = False) -> Vec3:
+        """Velocity at ``t_s``; ``left=True`` gives the limit from before ``t_s``, which
+        differs only where the plan changes speed instantly (e.g. an instant stop)."""
+        seg = self._segment(t_s, left)
+        if t_s > seg.t1_s or (not left and t_s == seg.t1_s):
+            return _STILL  # past a finite final segment
+        return seg.velocity_at(t_s)
+
+
+def _positive(value: float, name: str) -> float:
+    if not (value > 0 and math.isfinite(value)):
+        raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+    return float(value)
+
+
+def _still(t0_s: float, p: Vec3) -> Motion:
+    return Motion((Segment(t0_s, p, _STILL, _STILL),))
+
+
+def _along_line(t0_s: float, p0: Vec3, u: Vec3, s0: float, phases, target: Vec3) -> Motion:
+    """Consecutive (duration_s, accel_m_s2) phases along unit ``u`` from speed ``s0``, then still at ``target``."""
+    segs, t, p, s = [], t0_s, p0, s0
+    for dt, acc in phases:
+        if dt <= 0:
+            continue
+        segs.append(Segment(t, p, u.scale(s), u.scale(acc), t + dt))
+        p, s, t = p + u.scale(s * dt + 0.5 * acc * dt * dt), s + acc * dt, t + dt
+    segs.append(Segment(t, target, _STILL, _STILL))  # the exact target, not the integrated end
+    return Motion(tuple(segs))
+
+
+def plan_goto(
+    t0_s: float,
+    p0: Vec3,
+    v0: Vec3,
+    target: Vec3,
+    speed_m_s: float,
+    max_accel_m_s2: float | None = None,
+    stop_at_target: bool = True,
+) -> Motion:
+    """Straight line from ``p0`` to ``target`` at cruise ``speed_m_s``, then still at the target.
+
+    Without an acceleration limit the speed jumps to cruise and back to zero.
+    With one, a 1-D trapezoidal (triangular when the line is short) speed profile
+    along the line. Simplification: only the along-line part of ``v0`` (clamped to
+    >= 0) is kept; the cross-track part vanishes instantly. When the vehicle is too
+    fast to stop within the line, it brakes past the target and comes back. With
+    ``stop_at_target=False`` it arrives at cruise speed (or as close as the line
+    allows) and then holds still at the target.
+    """
+    p0, v0, target = Vec3(*p0), Vec3(*v0), Vec3(*target)
+    d = p0.dist(target)
+    if d == 0.0:
+        return _still(t0_s, target)
+    vc = _positive(speed_m_s, "speed_m_s")
+    u = (target - p0).scale(1.0 / d)
+    if max_accel_m_s2 is None:
+        return _along_line(t0_s, p0, u, vc, [(d / vc, 0.0)], target)
+    acc = _positive(max_accel_m_s2, "max_accel_m_s2")
+    s0 = max(0.0, sum(a * b for a, b in zip(v0, u)))
+    ve = 0.0 if stop_at_target else vc
+    a1 = acc if vc >= s0 else -acc  # first ramp speeds up or slows down to cruise
+    d1 = abs(vc * vc - s0 * s0) / (2 * acc)
+    d3 = (vc * vc - ve * ve) / (2 * acc)
+    if d1 + d3 <= d:  # trapezoid: ramp to cruise, cruise, brake
+        phases = [(abs(vc - s0) / acc, a1), ((d - d1 - d3) / vc, 0.0), ((vc - ve) / acc, -acc)]
+    elif not stop_at_target:  # line too short to reach cruise: the ramp is cut at the target
+        s_end = math.sqrt(max(0.0, s0 * s0 + 2 * a1 * d))
+        phases = [(abs(s_end - s0) / acc, a1)]
+    elif s0 * s0 <= 2 * acc * d:  # triangular: the peak speed stays below cruise
+        vp = math.sqrt(acc * d + s0 * s0 / 2)
+        phases = [((vp - s0) / acc, acc), (vp / acc, -acc)]
+    else:  # cannot stop in time: brake to rest past the target, then come back from rest
+        t_stop = s0 / acc
+        brake = Segment(t0_s, p0, u.scale(s0), u.scale(-acc), t0_s + t_stop)
+        back = plan_goto(t0_s + t_stop, p0 + u.scale(s0 * s0 / (2 * acc)), _STILL, target, vc, acc)
+        return Motion((brake,) + back.segments)
+    return _along_line(t0_s, p0, u, s0, phases, target)
+
+
+def plan_velocity(t0_s: float, p0: Vec3, v0: Vec3, velocity: Vec3, max_accel_m_s2: float | None = None) -> Motion:
+    """Ramp ``v0`` to ``velocity`` as a vector at ``max_accel_m_s2`` (instantly if None), then keep it."""
+    p0, v0, velocity = Vec3(*p0), Vec3(*v0), Vec3(*velocity)
+    dv = velocity - v0
+    dv_m_s = dv.norm()
+    if max_accel_m_s2 is None or dv_m_s == 0.0:
+        return Motion((Segment(t0_s, p0, velocity, _STILL),))
+    acc = _positive(max_accel_m_s2, "max_accel_m_s2")
+    t1_s = t0_s + dv_m_s / acc
+    ramp = Segment(t0_s, p0, v0, dv.scale(acc / dv_m_s), t1_s)
+    return Motion((ramp, Segment(t1_s, ramp.position_at(t1_s), velocity, _STILL)))
+
+
+def plan_hold(t0_s: float, p0: Vec3, v0: Vec3, max_accel_m_s2: float | None = None) -> Motion:
+    """Brake to a stop at ``max_accel_m_s2`` (instantly if None), then stay still."""
+    return plan_velocity(t0_s, p0, v0, _STILL, max_accel_m_s2)
+
+
+def plan_vertical(t0_s: float, p0: Vec3, target_z: float, rate_m_s: float) -> Motion:
+    """Climb or descend straight to ``target_z`` at constant ``rate_m_s``, then stay still."""
+    p0 = Vec3(*p0)
+    end = Vec3(p0.x, p0.y, float(target_z))
+    dz = end.z - p0.z
+    if dz == 0.0:
+        return _still(t0_s, end)
+    rate = _positive(rate_m_s, "rate_m_s")
+    t1_s = t0_s + abs(dz) / rate
+    climb = Segment(t0_s, p0, Vec3(0.0, 0.0, math.copysign(rate, dz)), _STILL, t1_s)
+    return Motion((climb, Segment(t1_s, end, _STILL, _STILL)))

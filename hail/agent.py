@@ -1,0 +1,88 @@
+"""The mobility agent: the one small API an algorithm is written against.
+
+Every command returns once the gate, the bounds and the vehicle accepted it, or
+raises ``CommandRejected`` with a reason code. Accepted is not arrived: use
+``await agent.arrived(...)`` or the returned ``Command``'s ``arrived()``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from .types import State, Vec3
+
+if TYPE_CHECKING:
+    from .vehicle import Vehicle
+
+
+@dataclass(frozen=True)
+class Command:
+    """Handle of an accepted goto: where to, and when it was accepted."""
+
+    _vehicle: Any
+    kind: str
+    target: Vec3 | None
+    accepted_at_s: float
+
+    async def arrived(self, tolerance_m: float = 0.5, timeout_s: float | None = None) -> State:
+        return await self._vehicle.agent.arrived(self.target, tolerance_m, timeout_s)
+
+
+class MobilityAgent:
+    """Algorithm-facing view of one vehicle. Its commands pass the autonomy gate."""
+
+    __slots__ = ("_v",)
+
+    def __init__(self, vehicle: "Vehicle"):
+        self._v = vehicle
+
+    @property
+    def id(self) -> str:
+        return self._v.id
+
+    @property
+    def state(self) -> State:
+        """The latest state, synchronously."""
+        return self._v.state
+
+    def states(self):
+        """``async for s in agent.states()``: every state from now on, in a stream of its own."""
+        return self._v.states()
+
+    @property
+    def autonomous(self) -> bool:
+        return self._v.autonomy
+
+    async def wait_autonomous(self, timeout_s: float | None = None) -> None:
+        """Return once the operator (or the runner) has switched Autonomy Mode on."""
+        await self._v.wait_autonomy(True, timeout_s)
+
+    async def goto(self, point, speed_m_s: float | None = None) -> Command:
+        """Fly straight to ``point`` (local ENU metres) at ``speed_m_s``."""
+        v = self._v
+        await v._run_algorithm("goto", lambda: v._build_goto(point, speed_m_s))
+        return Command(v, "goto", v._target, v.state.time_s)
+
+    async def set_velocity(self, velocity) -> None:
+        v = self._v
+        await v._run_algorithm("set_velocity", lambda: v._build_velocity(velocity))
+
+    async def hold(self) -> None:
+        v = self._v
+        await v._run_algorithm("hold", v._build_hold)
+
+    async def takeoff(self, altitude_m: float) -> None:
+        v = self._v
+        await v._run_algorithm("takeoff", lambda: v._build_takeoff(altitude_m))
+
+    async def land(self) -> None:
+        v = self._v
+        await v._run_algorithm("land", v._build_land)
+
+    async def arrived(self, target=None, tolerance_m: float = 0.5, timeout_s: float | None = None) -> State:
+        """Wait until within ``tolerance_m`` of ``target`` (default: the current goto target).
+
+        Cancelled with ``CommandCancelled`` if the gate closes meanwhile.
+        """
+        return await self._v._pending_call("arrived", self._v.arrived(target, tolerance_m, timeout_s))

@@ -1,0 +1,138 @@
+"""The ``hail`` command: run, validate, drivers.
+
+Bad input exits non-zero with a one-line error (no traceback): 2 for a bad
+configuration or usage, 1 for a failed run, 130 after an interrupt.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from datetime import datetime
+from pathlib import Path
+
+from . import registry
+from .config import load_config
+from .errors import ConfigError, HailError
+
+
+def _fail(message: str, code: int) -> int:
+    print(f"hail: error: {message}", file=sys.stderr)
+    return code
+
+
+def _overrides(args) -> dict:
+    out = {}
+    if getattr(args, "duration", None) is not None:
+        out["run.duration_s"] = args.duration
+    if getattr(args, "seed", None) is not None:
+        out["run.seed"] = args.seed
+    if getattr(args, "driver", None):
+        out["defaults.driver"] = args.driver
+    return out
+
+
+def cmd_validate(args) -> int:
+    cfg = load_config(args.config, _overrides(args))
+    drivers = sorted({cfg.driver_of(v) for v in cfg.vehicles})
+    print(f"{args.config}: valid ({len(cfg.vehicles)} vehicle(s) on {', '.join(drivers)}, "
+          f"algorithm {cfg.algorithm.name}, {cfg.run.duration_s:g} s)")
+    return 0
+
+
+def cmd_drivers(args) -> int:
+    rows = []
+    for name in registry.names(registry.DRIVERS):
+        try:
+            cls = registry.load_driver(name)
+        except ConfigError as exc:
+            rows.append((name, "unavailable", str(exc).split(": ", 1)[-1]))
+            continue
+        caps = ",".join(sorted(cls.capabilities))
+        clock = "virtual" if cls.virtual else "real-time"
+        rows.append((name, f"{clock}; {caps}", cls.summary))
+    width = max(len(r[0]) for r in rows) if rows else 4
+    for name, caps, summary in rows:
+        print(f"{name:<{width}}  {caps}\n{'':<{width}}  {summary}")
+    return 0
+
+
+def _print_summary(result, cfg) -> None:
+    speedup = result.run_time_s / result.wall_time_s if result.wall_time_s > 0 else float("inf")
+    print(f"run: {cfg.algorithm.name} on {len(cfg.vehicles)} vehicle(s), stopped by {result.stopped_by}, "
+          f"{result.run_time_s:.1f} s {result.clock} time in {result.wall_time_s:.2f} s wall "
+          f"(x{speedup:,.0f})")
+    for vid, s in result.vehicles.items():
+        pos = "(" + ", ".join(f"{c:.1f}" for c in s["position"]) + ")" if s["position"] else "-"
+        print(f"  {vid}: {s['accepted']} commands accepted, {s['rejected']} rejected, final position {pos} m")
+    for key, value in result.algorithm.items():
+        print(f"  {key}: {json.dumps(value) if isinstance(value, (dict, list)) else value}")
+    if result.log_dir:
+        print(f"  log: {result.log_dir}")
+    if result.error:
+        print(f"  error: {result.error}")
+
+
+def cmd_run(args) -> int:
+    from .console import OperatorConsole, TerminalReporter
+    from .runner import run
+
+    cfg = load_config(args.config, _overrides(args))
+    if args.log_format:
+        cfg = cfg.model_copy(update={"run": cfg.run.model_copy(
+            update={"log": cfg.run.log.model_copy(update={"format": args.log_format})})})
+    log_dir = args.log_dir
+    if log_dir is None and not args.no_log:
+        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+        log_dir = cfg.run.log.dir or str(Path("runs") / f"{Path(args.config).stem}-{stamp}")
+    if args.no_log:
+        cfg = cfg.model_copy(update={"run": cfg.run.model_copy(update={"log": cfg.run.log.model_copy(
+            update={"dir": None})})})
+    reporter = None if args.quiet or not cfg.run.progress else TerminalReporter()
+    console = OperatorConsole() if (cfg.run.autonomy == "manual" or sys.stdin.isatty()) else None
+    result = run(cfg, log_dir=log_dir, reporter=reporter, console=console)
+    _print_summary(result, cfg)
+    if result.stopped_by == "interrupt":
+        return 130
+    return 1 if result.stopped_by == "error" else 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="hail", description="Run swarm algorithms on simulated and real vehicles.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    r = sub.add_parser("run", help="run the algorithm a configuration names")
+    r.add_argument("config", help="YAML configuration file")
+    r.add_argument("--log-dir", help="folder for the run log (default runs/<config>-<time>)")
+    r.add_argument("--log-format", choices=["jsonl", "csv"], help="override run.log.format")
+    r.add_argument("--no-log", action="store_true", help="write no run log")
+    r.add_argument("--duration", type=float, help="override run.duration_s")
+    r.add_argument("--seed", type=int, help="override run.seed")
+    r.add_argument("--driver", help="override defaults.driver for vehicles that name none")
+    r.add_argument("-q", "--quiet", action="store_true", help="no progress display")
+    r.set_defaults(fn=cmd_run)
+
+    v = sub.add_parser("validate", help="check a configuration and exit")
+    v.add_argument("config")
+    v.set_defaults(fn=cmd_validate)
+
+    d = sub.add_parser("drivers", help="list installed drivers and what they support")
+    d.set_defaults(fn=cmd_drivers)
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return args.fn(args)
+    except ConfigError as exc:
+        return _fail(str(exc), 2)
+    except HailError as exc:
+        return _fail(str(exc), 1)
+    except KeyboardInterrupt:
+        return _fail("interrupted", 130)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,45 @@
+"""The only clock algorithms may use: the running event loop's.
+
+On the virtual-time loop these calls follow virtual time; on the ordinary loop
+they follow the monotonic wall clock. Algorithms never call ``time.*``.
+``now()`` counts seconds from the run's epoch (set by the runner; 0 otherwise
+for virtual loops, the loop's raw time for real ones).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import weakref
+
+_epochs: "weakref.WeakKeyDictionary[asyncio.AbstractEventLoop, float]" = weakref.WeakKeyDictionary()
+
+
+def set_epoch(loop: asyncio.AbstractEventLoop | None = None) -> None:
+    """Make ``now()`` read 0 at this instant on ``loop`` (the running loop by default)."""
+    loop = loop or asyncio.get_running_loop()
+    _epochs[loop] = loop.time()
+
+
+def now() -> float:
+    """Seconds since the run's epoch, on the running loop's clock."""
+    loop = asyncio.get_running_loop()
+    return loop.time() - _epochs.get(loop, 0.0)
+
+
+async def sleep(seconds: float) -> None:
+    await asyncio.sleep(max(0.0, seconds))
+
+
+async def sleep_until(t_s: float) -> None:
+    """Sleep until ``now()`` reaches ``t_s``."""
+    await asyncio.sleep(max(0.0, t_s - now()))
+
+
+def timeout(seconds: float | None):
+    """``async with clock.timeout(5): ...`` raises ``TimeoutError`` after 5 s of loop time."""
+    return asyncio.timeout(seconds)
+
+
+async def wait_for(awaitable, seconds: float | None):
+    async with asyncio.timeout(seconds):
+        return await awaitable

@@ -1,0 +1,35 @@
+"""Argument checks shared by the algorithm and operator paths (reason ``INVALID``)."""
+
+from __future__ import annotations
+
+import math
+from numbers import Real
+
+from .errors import CommandRejected, Reason
+from .types import Vec3
+
+
+def as_vec3(value, name: str, command: str) -> Vec3:
+    """A finite 3-vector (x, y, z) from a tuple, list, Vec3 or array; anything else is INVALID."""
+    if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
+        raise CommandRejected(Reason.INVALID, f"{name} must be a 3-vector, not {type(value).__name__}", command)
+    if len(value) != 3:
+        raise CommandRejected(Reason.INVALID, f"{name} must have 3 components, not {len(value)}", command)
+    out = []
+    for c in value:
+        if isinstance(c, bool) or not isinstance(c, Real):
+            raise CommandRejected(Reason.INVALID, f"{name} components must be numbers, got {c!r}", command)
+        c = float(c)
+        if not math.isfinite(c):
+            raise CommandRejected(Reason.INVALID, f"{name} components must be finite, got {c!r}", command)
+        out.append(c)
+    return Vec3(*out)
+
+
+def as_positive(value, name: str, command: str, allow_zero: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, Real):
+        raise CommandRejected(Reason.INVALID, f"{name} must be a number, not {type(value).__name__}", command)
+    v = float(value)
+    if not math.isfinite(v) or v < 0 or (v == 0 and not allow_zero):
+        raise CommandRejected(Reason.INVALID, f"{name} must be a finite positive number, got {value!r}", command)
+    return v

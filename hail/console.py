@@ -1,0 +1,172 @@
+"""Terminal display and operator console for ``hail run``.
+
+``TerminalReporter`` shows a progress bar for virtual-time runs and a live
+status line per vehicle for real-time runs (on stderr). ``OperatorConsole``
+reads operator commands from stdin during a real-time run: Autonomy Mode on/off,
+launch, hold, land, status.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import shlex
+import sys
+import time
+from typing import TextIO
+
+from .errors import HailError
+
+HELP = ("commands: auto on|off [ID] | launch | hold [ID] | land [ID] | takeoff ID ALT_M | "
+        "goto ID X Y Z SPEED | status | stop | help")
+
+
+def status_line(v) -> str:
+    s = v.state
+    p = s.position
+    bat = f" bat {s.battery_fraction * 100:.0f}%" if s.battery_fraction is not None else ""
+    flags = ("AUTO" if s.autonomy else "manual") + ("" if s.ready else f" not ready: {s.not_ready_reason}")
+    return (f"{v.id:>8} {s.mode or '-':<8} ({p.x:7.1f}, {p.y:7.1f}, {p.z:5.1f}) m "
+            f"{s.speed_m_s:4.1f} m/s{bat}  {flags}")
+
+
+class TerminalReporter:
+    def __init__(self, stream: TextIO | None = None, min_interval_s: float = 0.2):
+        self.out = stream or sys.stderr
+        self.min_interval_s = min_interval_s
+        self._last_wall = 0.0
+        self._virtual = True
+        self._duration_s = 1.0
+        self._tty = self.out.isatty()
+        self._lines = 0
+
+    def started(self, swarm, virtual: bool, duration_s: float) -> None:
+        self._virtual, self._duration_s = virtual, duration_s
+
+    def tick(self, now_s: float, swarm) -> None:
+        wall = time.monotonic()
+        if wall - self._last_wall < (self.min_interval_s if self._virtual else 0.9):
+            return
+        self._last_wall = wall
+        if self._virtual:
+            frac = min(1.0, max(0.0, now_s / self._duration_s))
+            bar = "#" * int(frac * 30)
+            text = f"[{bar:<30}] {frac * 100:5.1f}%  t={now_s:8.1f} / {self._duration_s:g} s"
+            self.out.write(("\r" + text) if self._tty else text + "\n")
+        else:
+            lines = [f"t={now_s:8.1f} s"] + [status_line(v) for v in swarm]
+            if self._tty and self._lines:
+                self.out.write(f"\x1b[{self._lines}F\x1b[J")
+            self.out.write("\n".join(lines) + "\n")
+            self._lines = len(lines)
+        self.out.flush()
+
+    def finished(self) -> None:
+        if self._virtual and self._tty:
+            self.out.write("\n")
+            self.out.flush()
+
+
+class OperatorConsole:
+    """Operator commands from a text stream (stdin); the operator path never needs the gate."""
+
+    def __init__(self, stream: TextIO | None = None, out: TextIO | None = None):
+        self.stream = stream or sys.stdin
+        self.out = out or sys.stderr
+        self.swarm = None
+        self.cfg = None
+        self._reader_fd: int | None = None
+        self._tasks: set[asyncio.Task] = set()
+        self.stop_requested = False
+
+    def attach(self, swarm, cfg) -> None:
+        self.swarm, self.cfg = swarm, cfg
+        loop = asyncio.get_running_loop()
+        if getattr(loop, "virtual", False):
+            return  # no operator on virtual time
+        try:
+            fd = self.stream.fileno()
+            loop.add_reader(fd, self._on_readable)
+            self._reader_fd = fd
+        except (OSError, ValueError, NotImplementedError, AttributeError):
+            return
+        self.say(HELP)
+
+    def detach(self) -> None:
+        if self._reader_fd is not None:
+            asyncio.get_running_loop().remove_reader(self._reader_fd)
+            self._reader_fd = None
+
+    def say(self, text: str) -> None:
+        self.out.write(text + "\n")
+        self.out.flush()
+
+    def _on_readable(self) -> None:
+        line = self.stream.readline()
+        if not line:
+            self.detach()
+            return
+        task = asyncio.get_running_loop().create_task(self.execute(line))
+        self._tasks.add(task)
+        task.add_done_callback(self._tasks.discard)
+
+    def _targets(self, args: list[str]):
+        if not args or args[0] == "all":
+            return list(self.swarm)
+        return [self.swarm[args[0]]]
+
+    async def execute(self, line: str) -> str:
+        """Run one operator command; returns (and prints) the reply."""
+        try:
+            reply = await self._execute(shlex.split(line))
+        except KeyError as exc:
+            reply = f"error: no vehicle {exc}"
+        except (HailError, ValueError, IndexError) as exc:
+            reply = f"error: {exc}"
+        if reply:
+            self.say(reply)
+        return reply
+
+    async def _execute(self, words: list[str]) -> str:
+        if not words:
+            return ""
+        cmd, args = words[0], words[1:]
+        if cmd == "help":
+            return HELP
+        if cmd == "status":
+            return "\n".join(status_line(v) for v in self.swarm)
+        if cmd == "auto":
+            on = args[0] == "on"
+            if args[0] not in ("on", "off"):
+                raise ValueError("auto takes on or off")
+            if len(args) == 1 and on:
+                self.swarm.set_autonomy(True)
+            else:
+                for v in self._targets(args[1:]):
+                    v.set_autonomy(on)
+            return f"autonomy {'on' if on else 'off'}"
+        if cmd == "launch":
+            lc = self.cfg.run.launch
+            plan = await self.swarm.launch(lc.altitude_m, lc.separation_m, lc.stagger_s, lc.highest_first,
+                                           lc.timeout_s, lc.tolerance_m, autonomy=False)
+            return "launched: " + ", ".join(f"{k} at {a:g} m" for k, a in plan.items())
+        if cmd in ("hold", "land"):
+            for v in self._targets(args):
+                await getattr(v, cmd)()
+            return f"{cmd} sent"
+        if cmd == "takeoff":
+            v = self.swarm[args[0]]
+            await v.arm()
+            await v.takeoff(float(args[1]))
+            return f"{v.id} taking off"
+        if cmd == "goto":
+            v = self.swarm[args[0]]
+            x, y, z, speed = (float(a) for a in args[1:5])
+            await v.goto((x, y, z), speed)
+            return f"{v.id} going to ({x:g}, {y:g}, {z:g})"
+        if cmd == "stop":
+            self.stop_requested = True
+            main = next((t for t in asyncio.all_tasks() if t.get_name() == "hail-main"), None)
+            if main is not None:
+                main.cancel()
+            return "stopping"
+        raise ValueError(f"unknown command '{cmd}'; {HELP}")

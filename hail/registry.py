@@ -1,0 +1,76 @@
+"""Drivers and algorithms found by name, loaded lazily (entry points, like SQLAlchemy dialects).
+
+Groups: ``hail.drivers`` and ``hail.algorithms``. A name may also be a
+``package.module:Attribute`` path, so a third party's class works without
+packaging. ``register`` adds one in-process (tests, notebooks).
+"""
+
+from __future__ import annotations
+
+import importlib
+from importlib import metadata
+from typing import Any
+
+from .errors import PluginNotFound
+
+DRIVERS = "hail.drivers"
+ALGORITHMS = "hail.algorithms"
+
+_local: dict[str, dict[str, Any]] = {DRIVERS: {}, ALGORITHMS: {}}
+_loaded: dict[tuple[str, str], Any] = {}
+
+
+def register(group: str, name: str, obj: Any) -> None:
+    _local[group][name] = obj
+
+
+def _entry_points(group: str) -> dict[str, metadata.EntryPoint]:
+    return {ep.name: ep for ep in metadata.entry_points(group=group)}
+
+
+def names(group: str) -> list[str]:
+    return sorted(set(_entry_points(group)) | set(_local[group]))
+
+
+def _import_path(path: str) -> Any:
+    module, _, attr = path.partition(":")
+    obj = importlib.import_module(module)
+    for part in attr.split("."):
+        obj = getattr(obj, part)
+    return obj
+
+
+def load(group: str, name: str, path: str = "") -> Any:
+    """The class registered as ``name`` in ``group``; ``PluginNotFound`` lists the known names."""
+    key = (group, name)
+    if key in _loaded:
+        return _loaded[key]
+    if name in _local[group]:
+        obj = _local[group][name]
+    elif ":" in name:
+        try:
+            obj = _import_path(name)
+        except (ImportError, AttributeError) as exc:
+            raise PluginNotFound(path, f"cannot import '{name}': {exc}", name) from exc
+    else:
+        eps = _entry_points(group)
+        if name not in eps:
+            kind = "driver" if group == DRIVERS else "algorithm"
+            known = ", ".join(names(group)) or "none"
+            raise PluginNotFound(path, f"unknown {kind} '{name}'", name, f"one of: {known}")
+        try:
+            obj = eps[name].load()
+        except ImportError as exc:
+            raise PluginNotFound(
+                path, f"'{name}' is installed but cannot be imported ({exc}); is its extra installed?", name
+            ) from exc
+    _loaded[key] = obj
+    return obj
+
+
+def load_driver(name: str, path: str = "driver"):
+    return load(DRIVERS, name, path)
+
+
+def load_algorithm(name: str, path: str = "algorithm.name"):
+    return load(ALGORITHMS, name, path)

@@ -1,0 +1,105 @@
+"""``Swarm``: many vehicles from one configuration, broadcast helpers, and the
+paper's multi-vehicle launch (staggered takeoff, vehicles layered in altitude,
+Autonomy Mode for all only once all are ready)."""
+
+from __future__ import annotations
+
+import asyncio
+from typing import Awaitable, Callable, Iterable
+
+from .errors import CommandRejected, HailError, Reason
+from .vehicle import Vehicle
+
+
+class Swarm:
+    def __init__(self, vehicles: Iterable[Vehicle]):
+        self.vehicles: tuple[Vehicle, ...] = tuple(vehicles)
+        self._by_id = {v.id: v for v in self.vehicles}
+
+    def __getitem__(self, vehicle_id: str) -> Vehicle:
+        return self._by_id[vehicle_id]
+
+    def __iter__(self):
+        return iter(self.vehicles)
+
+    def __len__(self) -> int:
+        return len(self.vehicles)
+
+    @property
+    def agents(self):
+        return tuple(v.agent for v in self.vehicles)
+
+    async def each(self, fn: Callable[[Vehicle], Awaitable], return_exceptions: bool = False) -> list:
+        """Run ``fn(vehicle)`` for all vehicles concurrently."""
+        return await asyncio.gather(*(fn(v) for v in self.vehicles), return_exceptions=return_exceptions)
+
+    async def connect(self, timeout_s: float) -> None:
+        await self.each(lambda v: v.connect(timeout_s))
+
+    async def close(self) -> None:
+        await self.each(lambda v: v.close(), return_exceptions=True)
+
+    async def hold(self) -> list:
+        return await self.each(lambda v: v.hold(), return_exceptions=True)
+
+    async def land(self) -> list:
+        return await self.each(lambda v: v.land(), return_exceptions=True)
+
+    def launch_altitudes(self, altitude_m: float, separation_m: float, highest_first: bool = True) -> dict[str, float]:
+        """Launch order (dict order) and altitude per vehicle: the first launched flies highest."""
+        n = len(self.vehicles)
+        alts = [altitude_m + separation_m * (n - 1 - k) for k in range(n)]
+        if not highest_first:
+            alts.reverse()
+        return {v.id: a for v, a in zip(self.vehicles, alts)}
+
+    async def launch(self, altitude_m: float, separation_m: float = 2.0, stagger_s: float = 2.0,
+                     highest_first: bool = True, timeout_s: float = 120.0, tolerance_m: float = 0.3,
+                     autonomy: bool = True) -> dict[str, float]:
+        """Arm and take off one by one, ``stagger_s`` apart; wait until every vehicle holds its
+        layer; then switch Autonomy Mode on for all (if ``autonomy``). Airborne vehicles are left
+        where they are."""
+        plan = self.launch_altitudes(altitude_m, separation_m, highest_first)
+        climbing = []
+        for i, v in enumerate(self.vehicles):
+            s = v.state
+            if s.in_air and s.armed:
+                plan[v.id] = s.position.z
+                continue
+            if i and stagger_s:
+                await asyncio.sleep(stagger_s)
+            await v.arm()
+            await v.takeoff(plan[v.id])
+            climbing.append(v)
+
+        async def settled(v: Vehicle):
+            alt = plan[v.id]
+            await v.wait_until(lambda s: s.in_air and abs(s.position.z - alt) <= tolerance_m and s.ready,
+                               timeout_s)
+
+        try:
+            await asyncio.gather(*(settled(v) for v in climbing))
+        except TimeoutError:
+            late = [v.id for v in climbing if not v.ready]
+            raise CommandRejected(Reason.NOT_READY, f"not at launch altitude within {timeout_s:g} s: "
+                                  f"{', '.join(late)}", "launch") from None
+        if autonomy:
+            self.set_autonomy(True)
+        return plan
+
+    def set_autonomy(self, on: bool) -> None:
+        """All or none: on only if every vehicle is ready (the rejection lists who is not)."""
+        if on:
+            not_ready = [(v.id, v.readiness()) for v in self.vehicles if not v.ready]
+            if not_ready:
+                first_reason = not_ready[0][1][0]
+                detail = "; ".join(f"{vid}: {why}" for vid, (_, why) in not_ready)
+                raise CommandRejected(first_reason or Reason.NOT_READY, detail, "set_autonomy")
+        for v in self.vehicles:
+            try:
+                v.set_autonomy(on)
+            except HailError:
+                if on:
+                    for w in self.vehicles:
+                        w.set_autonomy(False)
+                raise
