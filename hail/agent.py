@@ -10,6 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from . import clock
 from .types import State, Vec3
 
 if TYPE_CHECKING:
@@ -62,7 +63,7 @@ class MobilityAgent:
         """Fly straight to ``point`` (local ENU metres) at ``speed_m_s``."""
         v = self._v
         await v._run_algorithm("goto", lambda: v._build_goto(point, speed_m_s))
-        return Command(v, "goto", v._target, v.state.time_s)
+        return Command(v, "goto", v._target, clock.now())  # == v.state.time_s, without building a State
 
     async def set_velocity(self, velocity) -> None:
         v = self._v

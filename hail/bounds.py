@@ -30,20 +30,44 @@ def _point_in_polygon(x: float, y: float, poly: tuple[tuple[float, float], ...])
 
 
 def _on_segment(px, py, x1, y1, x2, y2, eps=1e-9) -> bool:
-    cross = (x2 - x1) * (py - y1) - (y2 - y1) * (px - x1)
-    if abs(cross) > eps * max(1.0, math.hypot(x2 - x1, y2 - y1)):
+    # The cheap bounding-box test first: most edges fail it, and skip the hypot.
+    if not (min(x1, x2) - eps <= px <= max(x1, x2) + eps and min(y1, y2) - eps <= py <= max(y1, y2) + eps):
         return False
-    return min(x1, x2) - eps <= px <= max(x1, x2) + eps and min(y1, y2) - eps <= py <= max(y1, y2) + eps
+    cross = (x2 - x1) * (py - y1) - (y2 - y1) * (px - x1)
+    return not abs(cross) > eps * max(1.0, math.hypot(x2 - x1, y2 - y1))
+
+
+def _orient(p, q, r):
+    return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
 
 
 def _segments_cross(a, b, c, d) -> bool:
     """True when segment ab properly crosses segment cd (touching does not count)."""
+    if not _orient(a, b, c) * _orient(a, b, d) < 0:
+        return False
+    return _orient(c, d, a) * _orient(c, d, b) < 0
 
-    def orient(p, q, r):
-        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
 
-    o1, o2, o3, o4 = orient(a, b, c), orient(a, b, d), orient(c, d, a), orient(c, d, b)
-    return o1 * o2 < 0 and o3 * o4 < 0
+def _pieces_inside(a, b, poly) -> bool:
+    """Is every piece of segment ab between its contacts with the boundary inside (tested at its middle)?"""
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    ss = {0.0, 1.0}
+    n = len(poly)
+    for i in range(n):
+        (x1, y1), (x2, y2) = poly[i], poly[(i + 1) % n]
+        ex, ey = x2 - x1, y2 - y1
+        wx, wy = x1 - a[0], y1 - a[1]
+        denom = dx * ey - dy * ex
+        if denom != 0:
+            if -1e-9 <= (wx * dy - wy * dx) / denom <= 1 + 1e-9:
+                ss.add((wx * ey - wy * ex) / denom)
+        elif dx or dy:  # parallel: split where the edge's ends project onto the path
+            ll = dx * dx + dy * dy
+            ss.add((wx * dx + wy * dy) / ll)
+            ss.add(((x2 - a[0]) * dx + (y2 - a[1]) * dy) / ll)
+    ts = sorted(s for s in ss if 0.0 <= s <= 1.0)
+    return all(_point_in_polygon(a[0] + dx * (s0 + s1) / 2, a[1] + dy * (s0 + s1) / 2, poly)
+               for s0, s1 in zip(ts, ts[1:]))
 
 
 def _closest_on_segment(px, py, x1, y1, x2, y2) -> tuple[float, float]:
@@ -78,8 +102,26 @@ class Geofence:
         """Both ends inside and the straight path never crosses the boundary."""
         if not (self.contains(a) and self.contains(b)):
             return False
-        n = len(self.polygon)
-        return not any(_segments_cross(a, b, self.polygon[i], self.polygon[(i + 1) % n]) for i in range(n))
+        return not self._path_crosses_boundary(a, b)
+
+    def _path_crosses_boundary(self, a, b) -> bool:
+        poly = self.polygon
+        n = len(poly)
+        touches = False
+        for i in range(n):
+            c, d = poly[i], poly[(i + 1) % n]
+            o12 = _orient(a, b, c) * _orient(a, b, d)
+            if o12 > 0:
+                continue  # the edge lies on one side of the path
+            o34 = _orient(c, d, a) * _orient(c, d, b)
+            if o34 > 0:
+                continue
+            if o12 < 0 and o34 < 0:
+                return True  # a proper crossing
+            touches = True  # a vertex on the path, or an end of the path on an edge
+        # Without a proper crossing a path can still leave a concave fence through a vertex, or from a
+        # point on the boundary: then look at the pieces between its contacts with the boundary.
+        return touches and not _pieces_inside(a, b, poly)
 
     def clip(self, p) -> Vec3:
         """The nearest point inside the fence (for configurations that ask for clipping)."""
@@ -103,6 +145,7 @@ class Geofence:
         elif v[2] < 0:
             t_exit = (self.altitude_min_m - p[2]) / v[2]
         if v[0] or v[1]:
+            t_xy = math.inf
             n = len(self.polygon)
             for i in range(n):
                 (x1, y1), (x2, y2) = self.polygon[i], self.polygon[(i + 1) % n]
@@ -113,7 +156,12 @@ class Geofence:
                 t = ((x1 - p[0]) * ey - (y1 - p[1]) * ex) / denom
                 u = ((x1 - p[0]) * v[1] - (y1 - p[1]) * v[0]) / denom
                 if t > 1e-12 and -1e-12 <= u <= 1 + 1e-12:
-                    t_exit = min(t_exit, t)
+                    t_xy = min(t_xy, t)
+            # The edge the vehicle sits on is skipped above (t = 0): on the boundary heading out, it leaves now.
+            probe_s = t_xy / 2 if math.isfinite(t_xy) else 1.0
+            if not _point_in_polygon(p[0] + v[0] * probe_s, p[1] + v[1] * probe_s, self.polygon):
+                return 0.0
+            t_exit = min(t_exit, t_xy)
         return max(0.0, t_exit)
 
 
@@ -146,7 +194,8 @@ class Bounds:
                 target = fence.clip(target)
             if not fence.contains(target):
                 raise CommandRejected(Reason.OUT_OF_BOUNDS, f"target {_fmt(target)} outside the geofence", "goto")
-            if origin is not None and fence.contains(origin) and not fence.contains_path(origin, target):
+            # target is inside (checked above), so this is contains_path without re-testing the ends
+            if origin is not None and fence.contains(origin) and fence._path_crosses_boundary(origin, target):
                 raise CommandRejected(Reason.OUT_OF_BOUNDS, f"path to {_fmt(target)} leaves the geofence", "goto")
         return target, speed_m_s
 

@@ -8,13 +8,14 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
-from typing import Any, Literal
+from types import UnionType
+from typing import Any, Literal, Union, get_args, get_origin
 
 import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from . import registry
-from .errors import ConfigError, HailError
+from .errors import ConfigError
 
 
 class _Model(BaseModel):
@@ -152,16 +153,40 @@ def _expected(err: dict) -> str:
     return err.get("msg", "").removeprefix("Value error, ")
 
 
-def validation_to_config_error(exc: ValidationError, path: str = "") -> ConfigError:
+def _known_keys(model: Any, loc: tuple) -> list[str] | None:
+    """The keys allowed in the mapping that holds ``loc``'s last key, when a model describes it."""
+    tp = model
+    for part in loc[:-1]:
+        while get_origin(tp) in (Union, UnionType):  # X | None
+            tp = next((a for a in get_args(tp) if a is not type(None)), None)
+        if isinstance(part, int):
+            args = get_args(tp)
+            tp = args[0] if get_origin(tp) in (list, tuple) and args else None
+        elif isinstance(tp, type) and issubclass(tp, BaseModel) and part in tp.model_fields:
+            tp = tp.model_fields[part].annotation
+        else:
+            return None
+    while get_origin(tp) in (Union, UnionType):
+        tp = next((a for a in get_args(tp) if a is not type(None)), None)
+    if isinstance(tp, type) and issubclass(tp, BaseModel) and tp.model_config.get("extra") == "forbid":
+        return sorted(tp.model_fields)
+    return None
+
+
+def validation_to_config_error(exc: ValidationError, path: str = "", model: Any = None) -> ConfigError:
     errors = exc.errors()
     first = errors[0]
     loc = _loc_path(first["loc"])
     full = ".".join(p for p in (path, loc) if p)
-    value = first.get("input")
+    value = first.get("input") if first["type"] != "missing" else None  # a missing key has no value
     message = f"bad value {value!r}" if first["type"] != "missing" else "missing key"
+    expected = _expected(first)
     if first["type"] == "extra_forbidden":
         message = "unknown key"
-    err = ConfigError(full, message, value, _expected(first))
+        known = _known_keys(model, tuple(first["loc"]))
+        if known:
+            expected = f"one of: {', '.join(known)}"
+    err = ConfigError(full, message, value, expected)
     if len(errors) > 1:
         err.args = (f"{err.args[0]} (and {len(errors) - 1} more error{'s' if len(errors) > 2 else ''})",)
     err.all_errors = errors  # type: ignore[attr-defined]
@@ -172,7 +197,7 @@ def validate_model(model: type[BaseModel], data: Any, path: str = "") -> Any:
     try:
         return model.model_validate(data if data is not None else {})
     except ValidationError as exc:
-        raise validation_to_config_error(exc, path) from None
+        raise validation_to_config_error(exc, path, model) from None
 
 
 def parse_config(data: Any, *, check_plugins: bool = True) -> Config:
@@ -183,11 +208,18 @@ def parse_config(data: Any, *, check_plugins: bool = True) -> Config:
     if check_plugins:
         for i, v in enumerate(cfg.vehicles):
             path = f"vehicles[{i}]"
-            cls = registry.load_driver(cfg.driver_of(v), f"{path}.driver")
+            named_at = f"{path}.driver" if v.driver or not cfg.defaults.driver else "defaults.driver"
+            cls = registry.load_driver(cfg.driver_of(v), named_at)
             try:
                 cls.parse_options(cfg.options_of(v))
             except ConfigError as exc:
-                raise ConfigError(f"{path}.{exc.path}", str(exc).split(": ", 1)[-1]) from None
+                # Name the key where it was written: the vehicle's own options or the defaults.
+                key = exc.path.split(".")[1] if exc.path.startswith("options.") else None
+                where = "defaults" if key is not None and key not in v.options and key in cfg.defaults.options \
+                    else path
+                err = ConfigError(f"{where}.{exc.path}", str(exc).split(": ", 1)[-1])
+                err.value, err.expected = exc.value, exc.expected
+                raise err from None
         algo = registry.load_algorithm(cfg.algorithm.name)
         params_model = getattr(algo, "Params", None)
         if params_model is not None:
@@ -218,9 +250,13 @@ def load_config(path: str | Path, overrides: dict | None = None, **kw) -> Config
 
 def _set_dotted(data: Any, key: str, value: Any) -> None:
     if not isinstance(data, dict):
-        raise HailError("cannot override keys of a non-mapping configuration")
+        raise ConfigError("", f"the configuration must be a mapping, not {type(data).__name__}")
     parts = key.split(".")
     node = data
-    for part in parts[:-1]:
-        node = node.setdefault(part, {})
+    for i, part in enumerate(parts[:-1]):
+        if node.get(part) is None:
+            node[part] = {}
+        node = node[part]
+        if not isinstance(node, dict):
+            raise ConfigError(".".join(parts[: i + 1]), f"bad value {node!r}", node, f"a mapping (to set {key})")
     node[parts[-1]] = value

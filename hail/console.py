@@ -42,9 +42,9 @@ class TerminalReporter:
     def started(self, swarm, virtual: bool, duration_s: float) -> None:
         self._virtual, self._duration_s = virtual, duration_s
 
-    def tick(self, now_s: float, swarm) -> None:
+    def tick(self, now_s: float, swarm, force: bool = False) -> None:
         wall = time.monotonic()
-        if wall - self._last_wall < (self.min_interval_s if self._virtual else 0.9):
+        if not force and wall - self._last_wall < (self.min_interval_s if self._virtual else 0.9):
             return
         self._last_wall = wall
         if self._virtual:
@@ -76,10 +76,11 @@ class OperatorConsole:
         self.cfg = None
         self._reader_fd: int | None = None
         self._tasks: set[asyncio.Task] = set()
+        self._stop = None
         self.stop_requested = False
 
-    def attach(self, swarm, cfg) -> None:
-        self.swarm, self.cfg = swarm, cfg
+    def attach(self, swarm, cfg, stop=None) -> None:
+        self.swarm, self.cfg, self._stop = swarm, cfg, stop
         loop = asyncio.get_running_loop()
         if getattr(loop, "virtual", False):
             return  # no operator on virtual time
@@ -165,8 +166,7 @@ class OperatorConsole:
             return f"{v.id} going to ({x:g}, {y:g}, {z:g})"
         if cmd == "stop":
             self.stop_requested = True
-            main = next((t for t in asyncio.all_tasks() if t.get_name() == "hail-main"), None)
-            if main is not None:
-                main.cancel()
+            if self._stop is not None:
+                self._stop()
             return "stopping"
         raise ValueError(f"unknown command '{cmd}'; {HELP}")

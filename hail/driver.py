@@ -94,6 +94,13 @@ class Driver(abc.ABC):
         """The state at this instant, if the driver can compute it (the simulator can)."""
         return None
 
+    def stopping_time_s(self, speed_m_s: float) -> float:
+        """Seconds from a hold at ``speed_m_s`` to standstill (0: the vehicle stops at once).
+
+        The agent's fence guard sends its hold this much earlier (half of it: braking
+        at constant deceleration covers speed * time / 2)."""
+        return 0.0
+
     # -- commands ----------------------------------------------------------
     @abc.abstractmethod
     async def arm(self) -> None: ...

@@ -22,6 +22,7 @@ _loaded: dict[tuple[str, str], Any] = {}
 
 def register(group: str, name: str, obj: Any) -> None:
     _local[group][name] = obj
+    _loaded.pop((group, name), None)  # a name loaded before now means the registered object
 
 
 def _entry_points(group: str) -> dict[str, metadata.EntryPoint]:

@@ -54,6 +54,7 @@ class RunLog:
         self._files: dict[str, IO[str]] = {}
         self._writers: dict[str, Any] = {}
         self.counts = {k: 0 for k in _COLUMNS}
+        self._closed = False
 
     def _out(self, name: str):
         if name not in self._files:
@@ -66,6 +67,8 @@ class RunLog:
         return self._files[name]
 
     def write(self, kind: str, record: dict) -> None:
+        if self._closed:
+            return  # a late record must not reopen (and truncate) a finished file
         name = _KIND_FILE[kind]
         if name == "states":
             if not self.log_states:
@@ -92,6 +95,12 @@ class RunLog:
             f.flush()
 
     def close(self) -> None:
+        if self._closed:
+            return  # reopening would truncate the files
+        self._closed = True
+        for name in _COLUMNS:  # every kind gets its file, even with no records (a CSV keeps its header)
+            if name != "states" or self.log_states:
+                self._out(name)
         for f in self._files.values():
             f.close()
         self._files.clear()

@@ -12,6 +12,7 @@ from __future__ import annotations
 import asyncio
 import signal
 import time
+import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -32,19 +33,20 @@ from .vloop import VirtualTimeLoop
 from .world import bounds_of, frame_of
 
 STOP_TIMEOUT_S = 10.0  # bound on the final hold/land so a dead link cannot hang shutdown
+LAND_TIMEOUT_S = 120.0  # with on_stop: land, how long to wait for touchdown before closing the links
 
 
 class Reporter(Protocol):
     """What the runner tells a display (the CLI's terminal reporter implements it)."""
 
     def started(self, swarm: Swarm, virtual: bool, duration_s: float) -> None: ...
-    def tick(self, now_s: float, swarm: Swarm) -> None: ...
+    def tick(self, now_s: float, swarm: Swarm, force: bool = False) -> None: ...
     def finished(self) -> None: ...
 
 
 @dataclass
 class RunResult:
-    stopped_by: str  # "duration", "algorithm", "interrupt", "error"
+    stopped_by: str  # "duration", "algorithm", "operator", "interrupt", "error"
     clock: str  # "virtual" or "real"
     run_time_s: float  # on the run's clock
     wall_time_s: float
@@ -125,7 +127,7 @@ async def run_async(cfg: Config, *, log_dir: str | Path | None = None, reporter:
             reporter.started(swarm, virtual, cfg.run.duration_s)
             side_tasks.append(loop.create_task(_report(reporter, swarm, cfg.run.duration_s, virtual)))
         if console is not None:
-            console.attach(swarm, cfg)
+            console.attach(swarm, cfg, stop=main.cancel if main is not None else None)
         if cfg.run.autonomy == "when_ready":
             launch = cfg.run.launch
             await swarm.launch(launch.altitude_m, launch.separation_m, launch.stagger_s, launch.highest_first,
@@ -139,12 +141,16 @@ async def run_async(cfg: Config, *, log_dir: str | Path | None = None, reporter:
         else:
             result.stopped_by = "duration"
     except asyncio.CancelledError:
-        result.stopped_by = "interrupt"
+        result.stopped_by = "operator" if getattr(console, "stop_requested", False) else "interrupt"
         if main is not None:
             main.uncancel()
     except HailError as exc:
         result.stopped_by = "error"
         result.error = str(exc)
+    except Exception as exc:  # an algorithm bug: still stop the vehicles, close and flush, and report it
+        result.stopped_by = "error"
+        where = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
+        result.error = f"{type(exc).__name__}: {exc}" + (f" ({where.filename}:{where.lineno})" if where else "")
     finally:
         for sig in signals:
             loop.remove_signal_handler(sig)
@@ -159,6 +165,7 @@ async def run_async(cfg: Config, *, log_dir: str | Path | None = None, reporter:
             t.cancel()
         await asyncio.gather(*side_tasks, return_exceptions=True)
         if reporter is not None:
+            reporter.tick(clock.now(), swarm, force=True)
             reporter.finished()
         await swarm.close()
         await context.close_shared()
@@ -175,8 +182,18 @@ async def _stop_all(swarm: Swarm, on_stop: str) -> None:
         v.set_autonomy(False)
     try:
         async with clock.timeout(STOP_TIMEOUT_S):
-            await (swarm.land() if on_stop == "land" else swarm.hold())
+            outcomes = await (swarm.land() if on_stop == "land" else swarm.hold())
     except TimeoutError:
+        return
+    if on_stop == "land":
+        # Accepted is not landed: wait (bounded) for touchdown, so the vehicles end on the ground.
+        await asyncio.gather(*(_touchdown(v) for v, out in zip(swarm, outcomes) if not isinstance(out, BaseException)))
+
+
+async def _touchdown(v: Vehicle) -> None:
+    try:
+        await v.wait_until(lambda s: not s.in_air, LAND_TIMEOUT_S)
+    except (TimeoutError, HailError):
         pass
 
 

@@ -7,7 +7,6 @@ from collections import deque
 from typing import Generic, TypeVar
 
 T = TypeVar("T")
-_END = object()
 
 
 class Subscription(Generic[T]):
@@ -18,12 +17,16 @@ class Subscription(Generic[T]):
         self._owner = owner
         self._items: deque = deque(maxlen=maxlen)
         self._wakeup: asyncio.Future | None = None
+        self._ended = False  # out of band: ending must not push out an item of a full queue
         self.dropped = 0
 
     def _push(self, item) -> None:
         if len(self._items) == self._items.maxlen:
             self.dropped += 1
         self._items.append(item)
+        self._wake()
+
+    def _wake(self) -> None:
         w = self._wakeup
         if w is not None and not w.done():
             w.set_result(None)
@@ -33,20 +36,19 @@ class Subscription(Generic[T]):
 
     async def __anext__(self) -> T:
         while not self._items:
+            if self._ended:  # what was queued before the end is still delivered
+                raise StopAsyncIteration
             self._wakeup = asyncio.get_running_loop().create_future()
             try:
                 await self._wakeup
             finally:
                 self._wakeup = None
-        item = self._items.popleft()
-        if item is _END:
-            self._items.append(_END)  # stay ended
-            raise StopAsyncIteration
-        return item
+        return self._items.popleft()
 
     def close(self) -> None:
         self._owner._subs.discard(self)
-        self._push(_END)
+        self._ended = True
+        self._wake()
 
     # ``async with agent.states() as s`` or ``async for`` both work
     async def __aenter__(self):
@@ -68,7 +70,7 @@ class Broadcast(Generic[T]):
     def subscribe(self) -> Subscription[T]:
         sub: Subscription[T] = Subscription(self, self._maxlen)
         if self.closed:
-            sub._push(_END)
+            sub._ended = True
         else:
             self._subs.add(sub)
         return sub

@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 from typing import Awaitable, Callable, Iterable
 
+from . import clock
 from .errors import CommandRejected, HailError, Reason
 from .vehicle import Vehicle
 
@@ -61,26 +62,34 @@ class Swarm:
         where they are."""
         plan = self.launch_altitudes(altitude_m, separation_m, highest_first)
         climbing = []
-        for i, v in enumerate(self.vehicles):
+        first_launch_s = None
+        for v in self.vehicles:
             s = v.state
             if s.in_air and s.armed:
                 plan[v.id] = s.position.z
                 continue
-            if i and stagger_s:
-                await asyncio.sleep(stagger_s)
+            # The k-th launch starts k * stagger_s after the first, not stagger_s after the previous
+            # one's commands returned (their latency would add up); already airborne ones do not count.
+            if first_launch_s is None:
+                first_launch_s = clock.now()
+            else:
+                await clock.sleep_until(first_launch_s + stagger_s * len(climbing))
             await v.arm()
             await v.takeoff(plan[v.id])
             climbing.append(v)
+
+        at_layer: set[str] = set()
 
         async def settled(v: Vehicle):
             alt = plan[v.id]
             await v.wait_until(lambda s: s.in_air and abs(s.position.z - alt) <= tolerance_m and s.ready,
                                timeout_s)
+            at_layer.add(v.id)
 
         try:
             await asyncio.gather(*(settled(v) for v in climbing))
         except TimeoutError:
-            late = [v.id for v in climbing if not v.ready]
+            late = [v.id for v in climbing if v.id not in at_layer]  # ready is not enough: at altitude
             raise CommandRejected(Reason.NOT_READY, f"not at launch altitude within {timeout_s:g} s: "
                                   f"{', '.join(late)}", "launch") from None
         if autonomy:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import math
+from dataclasses import replace
 from typing import Any, Awaitable, Callable
 
 from . import clock
@@ -66,16 +67,26 @@ class Vehicle:
 
     # -- lifecycle ---------------------------------------------------------
     async def connect(self, timeout_s: float = 10.0) -> None:
+        t0_s = clock.now()
         try:
             await clock.wait_for(self.driver.connect(timeout_s), timeout_s)
         except TimeoutError as exc:
             raise LinkError(f"{self.id}: no vehicle answered within {timeout_s:g} s") from exc
         self._samples = self.driver.sample() is not None
         self._pump_task = asyncio.get_running_loop().create_task(self._pump(), name=f"hail-pump-{self.id}")
+        # Return once the first sample is in: until then ``state`` and readiness know nothing.
+        try:
+            await self.wait_until(lambda s: self._tel is not None, max(0.0, timeout_s - (clock.now() - t0_s)))
+        except TimeoutError as exc:
+            raise LinkError(f"{self.id}: connected, but no telemetry within {timeout_s:g} s") from exc
 
     async def close(self) -> None:
         self._autonomy = False
+        # Pending algorithm commands end in CommandCancelled, not a bare CancelledError.
+        self._gate_epoch += 1
+        self._gate_cause = (Reason.LINK_LOST, "vehicle closed")
         self._cancel_pending()
+        self._signal_autonomy()
         for h in (self._watchdog, self._fence_guard):
             if h is not None:
                 h.cancel()
@@ -139,8 +150,6 @@ class Vehicle:
         # Upstream ended: the link is gone.
         last = self._tel
         if last is not None:
-            from dataclasses import replace
-
             self._tel = replace(last, connected=False)
         self._check_readiness()
 
@@ -190,7 +199,7 @@ class Vehicle:
                     self._autonomy_changed = asyncio.Event()
                 await self._autonomy_changed.wait()
 
-    def _close_gate(self, cause: Reason, detail: str) -> None:
+    def _close_gate(self, cause: Reason, detail: str, hold: bool = True) -> None:
         if not self._autonomy:
             return
         self._autonomy = False
@@ -199,7 +208,8 @@ class Vehicle:
         self._emit("event", {"vehicle": self.id, "event": "autonomy_off", "detail": f"{cause.value}: {detail}"})
         self._cancel_pending()
         self._signal_autonomy()
-        self._spawn(self._hold_quietly(f"gate closed: {detail}"))
+        if hold:
+            self._spawn(self._hold_quietly(f"gate closed: {detail}"))
 
     def _cancel_pending(self) -> None:
         for fut in list(self._pending):
@@ -284,14 +294,15 @@ class Vehicle:
 
     # -- command builders (checks + bounds; shared by both paths) -------------------
     def _build_goto(self, point, speed_m_s) -> tuple[Awaitable, dict]:
-        self._check_capability("goto", "goto")
         target = as_vec3(point, "point", "goto")
         if speed_m_s is None:
             speed_m_s = self.bounds.limits.max_speed_m_s
             if not math.isfinite(speed_m_s):
                 raise CommandRejected(Reason.INVALID, "speed_m_s is required when no speed limit is set", "goto")
         speed = as_positive(speed_m_s, "speed_m_s", "goto")
-        here = self.state.position if self._tel is not None and self._tel.position_known else None
+        self._check_capability("goto", "goto")
+        # the position a State would report, without building the whole State
+        here = self._telemetry_now().position if self._tel is not None and self._tel.position_known else None
         target, speed = self.bounds.check_goto(here, target, speed)
         return self._goto_call(target, speed), {"target": list(target), "speed_m_s": speed}
 
@@ -301,8 +312,9 @@ class Vehicle:
         self._target = target
 
     def _build_velocity(self, velocity) -> tuple[Awaitable, dict]:
+        v = as_vec3(velocity, "velocity", "set_velocity")
         self._check_capability("set_velocity", "velocity")
-        v = self.bounds.check_velocity(as_vec3(velocity, "velocity", "set_velocity"))
+        v = self.bounds.check_velocity(v)
         return self._velocity_call(v), {"velocity": list(v)}
 
     async def _velocity_call(self, v: Vec3) -> None:
@@ -311,9 +323,13 @@ class Vehicle:
         self._target = None
         fence = self.bounds.geofence
         if fence is not None and v.norm() > 0:
-            inside_s = fence.exit_time_s(self.state.position, v)
+            # Dead-reckon from the last sample: periodic telemetry can be up to a period old.
+            s = self.state
+            here = s.position + s.velocity.scale(s.age_s) if s.age_s > 0 else s.position
+            inside_s = fence.exit_time_s(here, v)
             if math.isfinite(inside_s):
-                delay = max(0.0, inside_s - FENCE_GUARD_LEAD_S)
+                lead_s = FENCE_GUARD_LEAD_S + 0.5 * self.driver.stopping_time_s(v.norm())  # room to brake
+                delay = max(0.0, inside_s - lead_s)
                 self._fence_guard = asyncio.get_running_loop().call_later(delay, self._on_fence_guard)
 
     def _cancel_fence_guard(self) -> None:
@@ -337,13 +353,17 @@ class Vehicle:
         self._target = None
 
     def _build_takeoff(self, altitude_m) -> tuple[Awaitable, dict]:
-        self._check_capability("takeoff", "takeoff")
         alt = as_positive(altitude_m, "altitude_m", "takeoff")
+        self._check_capability("takeoff", "takeoff")
         fence = self.bounds.geofence
         if fence is not None and not fence.altitude_min_m <= alt <= fence.altitude_max_m:
             raise CommandRejected(Reason.OUT_OF_BOUNDS, f"altitude {alt:g} m outside the geofence band "
                                   f"[{fence.altitude_min_m:g}, {fence.altitude_max_m:g}] m", "takeoff")
-        return self.driver.takeoff(alt), {"altitude_m": alt}
+        return self._takeoff_call(alt), {"altitude_m": alt}
+
+    async def _takeoff_call(self, alt: float) -> None:
+        self._cancel_fence_guard()  # a climb supersedes the velocity command the guard was for
+        await self.driver.takeoff(alt)
 
     def _build_land(self) -> tuple[Awaitable, dict]:
         self._check_capability("land", "land")
@@ -360,9 +380,16 @@ class Vehicle:
             call, args = build()
         except CommandRejected as exc:
             raise self._reject("operator", exc) from None
+        took_over = takeover and self._autonomy
         if takeover:
-            self._close_gate(Reason.NOT_AUTONOMOUS, f"operator command {command}")
-        await self._dispatch("operator", command, call, args)
+            # No hold of its own: it would land after, and cancel, the operator's command.
+            self._close_gate(Reason.NOT_AUTONOMOUS, f"operator command {command}", hold=False)
+        try:
+            await self._dispatch("operator", command, call, args)
+        except HailError:
+            if took_over:  # the operator's command failed: leave the vehicle holding, as a closed gate does
+                self._spawn(self._hold_quietly(f"operator command {command} failed"))
+            raise
 
     async def arm(self) -> None:
         def build():

@@ -11,6 +11,7 @@ signal can still wake it).
 from __future__ import annotations
 
 import asyncio
+import math
 import selectors
 
 from .errors import DeadlockError
@@ -51,6 +52,8 @@ class _VirtualSelector(selectors.BaseSelector):
             return events
         if timeout > 0:
             self._loop._advance(timeout)
+        else:
+            self._loop._unstick()
         return self._real.select(0)
 
 
@@ -72,6 +75,16 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         if scheduled and abs(scheduled[0]._when - target_s) < 1e-6:
             target_s = max(target_s, scheduled[0]._when)
         self._virtual_now_s = target_s
+        self._unstick()
+
+    def _unstick(self) -> None:
+        """asyncio runs a timer once ``when < time() + clock resolution``. Past ~2**24 s that sum rounds
+        back to ``time()``, and a timer due exactly now would never run (a livelock): step one
+        representable value past it."""
+        scheduled = self._scheduled
+        now_s = self._virtual_now_s
+        if scheduled and scheduled[0]._when <= now_s and now_s + self._clock_resolution <= scheduled[0]._when:
+            self._virtual_now_s = math.nextafter(now_s, math.inf)
 
 
 def new_virtual_loop(deadlock_grace_s: float = 0.25) -> VirtualTimeLoop:

@@ -90,6 +90,10 @@ class SimDriver(Driver):
     def sample(self) -> Telemetry:
         return self._telemetry_at(clock.now())
 
+    def stopping_time_s(self, speed_m_s: float) -> float:
+        a = self.opts.max_accel_m_s2
+        return speed_m_s / a if a else 0.0
+
     def _telemetry_at(self, t_s: float) -> Telemetry:
         return Telemetry(
             time_s=t_s,

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import asyncio
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import Any, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -20,14 +20,20 @@ from ..errors import CommandRejected, LinkError, Reason
 from ..types import Telemetry, Vec3
 
 
+# Checked names: a misspelt one (``unsupported: [set_velocity]``, ``reject: {velocity: ...}``)
+# would otherwise script nothing, and a test would pass for the wrong reason.
+CommandName = Literal["arm", "takeoff", "land", "goto", "set_velocity", "hold"]
+CapabilityName = Literal["arm", "takeoff", "land", "goto", "velocity", "hold"]  # == CAPABILITIES
+
+
 class MockOptions(BaseModel):
     model_config = ConfigDict(extra="forbid")
     telemetry_period_s: float = Field(default=0.5, gt=0)
     lag_s: float = Field(default=0.0, ge=0)  # every command is acknowledged this late
     climb_rate_m_s: float = Field(default=2.0, gt=0)
-    reject: dict[str, str] = {}  # command name -> the vehicle's refusal text
-    fail: list[str] = []  # commands that raise a RuntimeError (a driver bug)
-    unsupported: list[str] = []  # capabilities to withhold
+    reject: dict[CommandName, str] = {}  # command name -> the vehicle's refusal text
+    fail: list[CommandName] = []  # commands that raise a RuntimeError (a driver bug)
+    unsupported: list[CapabilityName] = []  # capabilities to withhold
     drop_link_at_s: float | None = None  # the link goes silent at this run time
     position_known: bool = True
 

@@ -1,0 +1,39 @@
+"""Small helpers shared by the benchmark scripts (not a test; nothing here asserts on timing)."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import statistics
+import sys
+
+NOISE_NOTE = ("note: these machines are shared and noisy; read the figures as ratios from one run, "
+              "not as absolute numbers.")
+
+
+def parse_args(description: str) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=description)
+    p.add_argument("--quick", action="store_true", help="a fast smoke run (smaller N, fewer repeats)")
+    return p.parse_args()
+
+
+def print_header(title: str) -> None:
+    cpus = os.cpu_count()
+    try:
+        usable = len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        usable = cpus
+    print(title)
+    print(f"python {platform.python_version()} ({platform.python_implementation()}) on {platform.machine()}, "
+          f"{platform.system()} {platform.release()}; cpu_count {cpus} (usable {usable})")
+    print(NOISE_NOTE)
+    print()
+
+
+def median(xs) -> float:
+    return statistics.median(xs)
+
+
+def flush() -> None:
+    sys.stdout.flush()

@@ -1,0 +1,265 @@
+"""Geofence geometry (point in polygon, paths, altitude band, exit time, clip) and the Bounds checks."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import assume, given, settings
+from hypothesis import strategies as st
+
+from hail import Bounds, CommandRejected, Geofence, Limits, Reason, Vec3
+
+SQUARE = Geofence(((0, 0), (10, 0), (10, 10), (0, 10)))
+# A "U": two arms (x in [0, 10] and [20, 30]) joined by a base (y in [0, 10]); the notch is x in (10, 20), y > 10.
+U = Geofence(((0, 0), (30, 0), (30, 30), (20, 30), (20, 10), (10, 10), (10, 30), (0, 30)), 0.0, 50.0)
+U_CW = Geofence(tuple(reversed(U.polygon)), 0.0, 50.0)  # orientation must not matter
+# A concave "L" in a geographic setting, anticlockwise.
+L = Geofence(((-10, -10), (50, -10), (50, 5), (5, 5), (5, 40), (-10, 40)))
+
+
+def winding_inside(x, y, poly) -> bool:
+    """Reference point-in-polygon by winding number (for points off the boundary)."""
+    total = 0.0
+    n = len(poly)
+    for i in range(n):
+        (x1, y1), (x2, y2) = poly[i], poly[(i + 1) % n]
+        a1, a2 = math.atan2(y1 - y, x1 - x), math.atan2(y2 - y, x2 - x)
+        d = a2 - a1
+        while d > math.pi:
+            d -= 2 * math.pi
+        while d < -math.pi:
+            d += 2 * math.pi
+        total += d
+    return abs(total) > math.pi
+
+
+def dist_to_boundary(x, y, poly) -> float:
+    best = math.inf
+    n = len(poly)
+    for i in range(n):
+        (x1, y1), (x2, y2) = poly[i], poly[(i + 1) % n]
+        dx, dy = x2 - x1, y2 - y1
+        ll = dx * dx + dy * dy
+        t = max(0.0, min(1.0, ((x - x1) * dx + (y - y1) * dy) / ll)) if ll else 0.0
+        best = min(best, math.hypot(x - (x1 + t * dx), y - (y1 + t * dy)))
+    return best
+
+
+# -- point in polygon ---------------------------------------------------------------
+
+
+@pytest.mark.parametrize("fence", [U, U_CW], ids=["ccw", "cw"])
+def test_point_in_concave_polygon(fence):
+    inside = [(5, 5), (5, 25), (25, 25), (15, 5), (29.9, 29.9), (0.1, 0.1)]
+    outside = [(15, 15), (15, 29), (15, 10.001), (-1, 5), (31, 5), (5, 31), (25, -0.1)]
+    for x, y in inside:
+        assert fence.contains((x, y, 10)), (x, y)
+    for x, y in outside:
+        assert not fence.contains((x, y, 10)), (x, y)
+
+
+def test_points_on_the_boundary_count_as_inside():
+    for p in [(0, 0), (10, 5), (5, 10), (15, 10), (10, 20), (20, 30), (30, 30)]:
+        assert U.contains((*p, 1.0)), p
+
+
+@settings(max_examples=300)
+@given(st.floats(-15, 45), st.floats(-15, 45))
+def test_point_in_polygon_matches_winding_number(x, y):
+    for fence in (U, U_CW, L, SQUARE):
+        assume(dist_to_boundary(x, y, fence.polygon) > 1e-6)
+        z = (fence.altitude_min_m + 1) if math.isfinite(fence.altitude_min_m) else 0.0
+        assert fence.contains((x, y, z)) == winding_inside(x, y, fence.polygon)
+
+
+def test_altitude_band():
+    assert U.contains((5, 5, 0.0)) and U.contains((5, 5, 50.0)) and U.contains((5, 5, 25.0))
+    assert not U.contains((5, 5, -0.01))
+    assert not U.contains((5, 5, 50.01))
+    assert not U.contains((15, 15, 25.0))  # in the band, outside the polygon
+    assert SQUARE.contains((5, 5, -1e9)) and SQUARE.contains((5, 5, 1e9))  # no band: unbounded
+
+
+# -- paths --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("fence", [U, U_CW], ids=["ccw", "cw"])
+def test_contains_path_rejects_a_path_across_the_notch(fence):
+    a, b = Vec3(5, 20, 10), Vec3(25, 20, 10)
+    assert fence.contains(a) and fence.contains(b)
+    assert not fence.contains_path(a, b)
+    assert not fence.contains_path(b, a)
+    # The same two arms joined through the base are fine, leg by leg.
+    assert fence.contains_path(a, Vec3(5, 5, 10))
+    assert fence.contains_path(Vec3(5, 5, 10), Vec3(25, 5, 10))
+    assert fence.contains_path(Vec3(25, 5, 10), b)
+
+
+def test_contains_path_accepts_paths_along_the_boundary_and_inside():
+    assert U.contains_path(Vec3(0, 0, 1), Vec3(30, 0, 1))  # along an edge
+    assert U.contains_path(Vec3(5, 10, 1), Vec3(25, 10, 1))  # along the notch floor, on the boundary
+    assert U.contains_path(Vec3(1, 1, 1), Vec3(9, 29, 40))  # inside the left arm, climbing
+
+
+def test_contains_path_needs_both_ends_inside():
+    assert not U.contains_path(Vec3(5, 5, 10), Vec3(15, 15, 10))  # target in the notch
+    assert not U.contains_path(Vec3(5, 5, 10), Vec3(5, 5, 60))  # target above the band
+    assert not U.contains_path(Vec3(-5, 5, 10), Vec3(5, 5, 10))  # start outside
+
+
+def test_contains_path_rejects_a_path_leaving_through_a_reflex_vertex():
+    # From a corner, through the reflex vertex (10, 10) and the notch, to a point on the far arm's edge:
+    # no edge is crossed properly, yet the middle of the path is outside.
+    a, b = Vec3(0, 0, 5), Vec3(20, 20, 5)
+    assert U.contains(a) and U.contains(b) and not U.contains(Vec3(15, 15, 5))
+    assert not U.contains_path(a, b)
+
+
+def test_contains_path_rejects_a_path_between_the_lips_of_the_notch():
+    a, b = Vec3(10, 20, 5), Vec3(20, 20, 5)  # both on the boundary, the segment between them outside
+    assert U.contains(a) and U.contains(b)
+    assert not U.contains_path(a, b)
+
+
+@settings(max_examples=300)
+@given(st.tuples(st.floats(-12, 52), st.floats(-12, 42)), st.tuples(st.floats(-12, 52), st.floats(-12, 42)))
+def test_contains_path_matches_dense_sampling(pa, pb):
+    a, b = Vec3(*pa, 0.0), Vec3(*pb, 0.0)
+    # A path between inside points can only leave L through its concave corner (5, 5), along a chord at least
+    # twice as long as its distance to that corner: keep that distance well above the sample spacing.
+    assume(dist_to_boundary(5.0, 5.0, ((a.x, a.y), (b.x, b.y))) > 0.5)
+    samples = [Vec3(a.x + (b.x - a.x) * k / 500, a.y + (b.y - a.y) * k / 500, 0.0) for k in range(501)]
+    assert L.contains_path(a, b) == all(L.contains(s) for s in samples)
+
+
+# -- exit time ----------------------------------------------------------------------
+
+
+def test_exit_time_for_axis_rays():
+    box = Geofence(((-10, -10), (50, -10), (50, 40), (-10, 40)), -1.0, 30.0)
+    assert box.exit_time_s((0, 0, 10), (2, 0, 0)) == pytest.approx(25.0)
+    assert box.exit_time_s((0, 0, 10), (-2, 0, 0)) == pytest.approx(5.0)
+    assert box.exit_time_s((0, 0, 10), (0, 4, 0)) == pytest.approx(10.0)
+    assert box.exit_time_s((0, 0, 10), (0, 0, 1)) == pytest.approx(20.0)  # the ceiling
+    assert box.exit_time_s((0, 0, 10), (0, 0, -0.5)) == pytest.approx(22.0)  # the floor
+    assert box.exit_time_s((0, 0, 10), (2, 0, 1)) == pytest.approx(20.0)  # whichever comes first
+    assert box.exit_time_s((0, 0, 10), (1, 1, 0)) == pytest.approx(40.0)  # diagonal: the north edge
+
+
+def test_exit_time_special_cases():
+    assert SQUARE.exit_time_s((5, 5, 0), (0, 0, 0)) == math.inf  # still: stays forever
+    assert SQUARE.exit_time_s((5, 5, 0), (0, 0, 3)) == math.inf  # no altitude band: climb forever
+    assert SQUARE.exit_time_s((15, 5, 0), (-1, 0, 0)) == 0.0  # already outside
+    assert U.exit_time_s((5, 5, 60), (0, 0, -1)) == 0.0  # above the band
+    assert SQUARE.exit_time_s((10, 5, 0), (-1, 0, 0)) == pytest.approx(10.0)  # on the edge, heading in
+
+
+def test_exit_time_on_the_boundary_heading_out_is_zero():
+    # A vehicle holding exactly on the fence (allowed: the boundary is inside) must not fly out unguarded.
+    assert SQUARE.exit_time_s((10, 5, 0), (1, 0, 0)) == 0.0
+    assert SQUARE.exit_time_s((10, 10, 0), (1, 1, 0)) == 0.0  # at a corner
+    assert U.exit_time_s((10, 20, 5), (1, 0, 0)) == 0.0  # on the notch's lip, heading into the notch
+
+
+def test_exit_time_in_a_concave_fence_stops_at_the_notch():
+    assert U.exit_time_s((5, 20, 5), (1, 0, 0)) == pytest.approx(5.0)  # not 25: the notch is outside
+    assert U.exit_time_s((5, 5, 5), (1, 0, 0)) == pytest.approx(25.0)  # the base runs through
+    assert U.exit_time_s((25, 25, 5), (-2, 0, 0)) == pytest.approx(2.5)
+
+
+@settings(max_examples=300)
+@given(st.floats(-9.5, 49.5), st.floats(-9.5, 39.5), st.floats(-5, 5), st.floats(-5, 5))
+def test_exit_time_is_the_first_boundary_crossing(x, y, vx, vy):
+    p, v = Vec3(x, y, 0.0), Vec3(vx, vy, 0.0)
+    assume(L.contains(p) and dist_to_boundary(x, y, L.polygon) > 1e-3 and v.norm() > 1e-2)
+    t = L.exit_time_s(p, v)
+    assert 0 < t < math.inf
+    for k in range(1, 50):  # inside all the way
+        s = t * k / 50
+        assert L.contains(p + v.scale(s))
+    exit_point = p + v.scale(t)
+    assert dist_to_boundary(exit_point.x, exit_point.y, L.polygon) < 1e-6
+    after = p + v.scale(t + 1e-3 / v.norm())
+    if dist_to_boundary(after.x, after.y, L.polygon) > 1e-6:  # not grazing along an edge
+        assert not L.contains(after)
+
+
+# -- clip -----------------------------------------------------------------------------
+
+
+def test_clip_moves_outside_points_to_the_nearest_boundary_point():
+    assert U.clip((40, 5, 10)) == pytest.approx((30, 5, 10))
+    assert U.clip((-3, -4, 10)) == pytest.approx((0, 0, 10))
+    assert U.clip((14, 25, 10)) == pytest.approx((10, 25, 10))  # in the notch, nearer the left arm
+    assert U.clip((16, 25, 10)) == pytest.approx((20, 25, 10))
+    assert U.clip((15, 11, 10)) == pytest.approx((15, 10, 10))  # nearer the floor
+    assert U.clip((5, 5, 80)) == pytest.approx((5, 5, 50))  # altitude clamped
+    assert U.clip((40, 5, -3)) == pytest.approx((30, 5, 0))
+    assert U.clip((5, 6, 7)) == (5, 6, 7)  # inside: unchanged
+    assert isinstance(U.clip((40, 5, 10)), Vec3)
+
+
+@given(st.floats(-100, 100), st.floats(-100, 100), st.floats(-20, 80))
+def test_clip_always_lands_inside_and_is_idempotent(x, y, z):
+    c = U.clip((x, y, z))
+    assert U.contains(c)
+    assert U.clip(c) == pytest.approx(c)
+    if U.contains((x, y, z)):
+        assert c == (x, y, z)
+
+
+# -- Bounds: limits and geofence checks --------------------------------------------------
+
+
+BOX = Geofence(((-10, -10), (50, -10), (50, 40), (-10, 40)), -1.0, 30.0)
+
+
+def test_goto_speed_limit_rejects_unless_clipping():
+    b = Bounds(Limits(max_speed_m_s=5.0), BOX)
+    with pytest.raises(CommandRejected) as info:
+        b.check_goto(Vec3(0, 0, 10), Vec3(10, 0, 10), 6.0)
+    assert info.value.reason is Reason.SPEED_LIMIT and "6" in info.value.detail and "5" in info.value.detail
+    assert b.check_goto(Vec3(0, 0, 10), Vec3(10, 0, 10), 5.0) == (Vec3(10, 0, 10), 5.0)
+    clipping = Bounds(Limits(max_speed_m_s=5.0, clip=True), BOX)
+    assert clipping.check_goto(Vec3(0, 0, 10), Vec3(10, 0, 10), 6.0) == (Vec3(10, 0, 10), 5.0)
+
+
+def test_goto_outside_the_fence_is_rejected_never_clipped_by_default():
+    b = Bounds(Limits(), BOX)
+    for target in [Vec3(60, 0, 10), Vec3(0, 0, 31), Vec3(0, 0, -2)]:
+        with pytest.raises(CommandRejected) as info:
+            b.check_goto(Vec3(0, 0, 10), target, 2.0)
+        assert info.value.reason is Reason.OUT_OF_BOUNDS and "outside" in info.value.detail
+
+
+def test_goto_whose_path_leaves_the_fence_is_rejected():
+    b = Bounds(Limits(), U)
+    with pytest.raises(CommandRejected) as info:
+        b.check_goto(Vec3(5, 20, 10), Vec3(25, 20, 10), 2.0)
+    assert info.value.reason is Reason.OUT_OF_BOUNDS and "path" in info.value.detail
+    with pytest.raises(CommandRejected):  # through the reflex vertex, too
+        b.check_goto(Vec3(0, 0, 10), Vec3(20, 20, 10), 2.0)
+    assert b.check_goto(Vec3(5, 20, 10), Vec3(5, 5, 10), 2.0)[0] == Vec3(5, 5, 10)
+    # From outside the fence (e.g. after a fence change) only the target is checked: the way back is allowed.
+    assert b.check_goto(Vec3(15, 15, 10), Vec3(15, 5, 10), 2.0)[0] == Vec3(15, 5, 10)
+    assert b.check_goto(None, Vec3(25, 20, 10), 2.0)[0] == Vec3(25, 20, 10)
+
+
+def test_goto_clipping_when_configured():
+    b = Bounds(Limits(clip=True), BOX)
+    target, speed = b.check_goto(Vec3(0, 0, 10), Vec3(80, 0, 45), 2.0)
+    assert target == pytest.approx((50, 0, 30)) and speed == 2.0
+
+
+def test_velocity_limits():
+    b = Bounds(Limits(max_speed_m_s=5.0, max_vertical_speed_m_s=2.0))
+    assert b.check_velocity(Vec3(3, 4, 0)) == Vec3(3, 4, 0)
+    for v in [Vec3(4, 4, 0), Vec3(0, 0, 2.5), Vec3(0, 0, -2.5)]:
+        with pytest.raises(CommandRejected) as info:
+            b.check_velocity(v)
+        assert info.value.reason is Reason.SPEED_LIMIT
+    c = Bounds(Limits(max_speed_m_s=5.0, max_vertical_speed_m_s=2.0, clip=True))
+    out = c.check_velocity(Vec3(8, 0, -6))
+    assert out.norm() == pytest.approx(5.0) and abs(out.z) <= 2.0 + 1e-12 and out.x > 0 and out.z < 0
+    assert Bounds().check_velocity(Vec3(1e3, 0, 1e3)) == Vec3(1e3, 0, 1e3)  # no limits configured

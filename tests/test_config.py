@@ -1,0 +1,379 @@
+"""Configuration: every kind of mistake names its key path, the bad value and what was expected."""
+
+from __future__ import annotations
+
+import copy
+import math
+from pathlib import Path
+
+import pydantic
+import pytest
+import yaml
+
+from hail import Config, ConfigError, HailError, PluginNotFound, load_config, parse_config
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "examples" / "patrol.yaml"
+DATA = Path(__file__).resolve().parent / "data"
+
+
+@pytest.fixture
+def base() -> dict:
+    return yaml.safe_load(EXAMPLE.read_text())
+
+
+def error_of(data, **kw) -> ConfigError:
+    with pytest.raises(ConfigError) as info:
+        parse_config(data, **kw)
+    return info.value
+
+
+def test_the_example_is_valid_and_typed(base):
+    cfg = parse_config(base)
+    assert isinstance(cfg, Config)
+    assert [v.id for v in cfg.vehicles] == ["ferry1", "ferry2", "ferry3"]
+    assert cfg.world.origin.lat_deg == pytest.approx(-35.363261)
+    assert cfg.world.geofence.polygon[1] == (50.0, -10.0)
+    assert cfg.world.limits.max_speed_m_s == 5.0
+    assert cfg.run.duration_s == 900 and cfg.run.seed == 1 and cfg.run.clock == "auto"
+    assert cfg.run.launch.stagger_s == 2.0 and cfg.run.launch.highest_first is True
+    assert cfg.algorithm.params["speed_m_s"] == 2.0
+    assert load_config(EXAMPLE) == cfg
+
+
+def test_config_is_frozen(base):
+    cfg = parse_config(base)
+    with pytest.raises(pydantic.ValidationError):
+        cfg.run.duration_s = 5  # type: ignore[misc]
+
+
+# -- each kind of mistake -----------------------------------------------------------
+
+
+def test_missing_key_names_its_path(base):
+    del base["run"]["duration_s"]
+    err = error_of(base)
+    assert err.path == "run.duration_s"
+    assert str(err).startswith("run.duration_s: missing key")
+    assert err.expected  # says what is required
+    assert err.value is None  # not the enclosing mapping
+
+
+def test_missing_section(base):
+    del base["algorithm"]
+    err = error_of(base)
+    assert err.path == "algorithm" and "missing" in str(err)
+
+
+def test_wrong_type(base):
+    base["run"]["duration_s"] = "long"
+    err = error_of(base)
+    assert err.path == "run.duration_s" and err.value == "long"
+    assert "'long'" in str(err) and "number" in str(err)
+
+
+def test_wrong_type_of_a_section(base):
+    base["world"]["limits"] = [5.0]
+    err = error_of(base)
+    assert err.path == "world.limits"
+    assert "[5.0]" in str(err)
+
+
+@pytest.mark.parametrize("key, value, path, expectation", [
+    (("run", "duration_s"), -5, "run.duration_s", "greater than 0"),
+    (("run", "duration_s"), 0, "run.duration_s", "greater than 0"),
+    (("world", "origin", "lat_deg"), 100, "world.origin.lat_deg", "less than or equal to 90"),
+    (("world", "origin", "lon_deg"), -181, "world.origin.lon_deg", "greater than or equal to -180"),
+    (("world", "limits", "max_speed_m_s"), 0, "world.limits.max_speed_m_s", "greater than 0"),
+    (("run", "launch", "stagger_s"), -1, "run.launch.stagger_s", "greater than or equal to 0"),
+    (("run", "clock"), "fast", "run.clock", "'auto', 'virtual' or 'real'"),
+    (("run", "on_stop"), "crash", "run.on_stop", "'hold' or 'land'"),
+])
+def test_out_of_range(base, key, value, path, expectation):
+    node = base
+    for k in key[:-1]:
+        node = node[k]
+    node[key[-1]] = value
+    err = error_of(base)
+    assert err.path == path
+    assert err.value == value
+    assert str(err).startswith(f"{path}: bad value {value!r}")
+    assert expectation in str(err)
+
+
+def test_unknown_key_typo_under_world_limits(base):
+    base["world"]["limits"]["max_sped_m_s"] = 3.0
+    err = error_of(base)
+    assert err.path == "world.limits.max_sped_m_s"
+    assert str(err) == ("world.limits.max_sped_m_s: unknown key "
+                        "(expected one of: clip, max_speed_m_s, max_vertical_speed_m_s)")
+    assert err.value == 3.0
+
+
+def test_unknown_top_level_section(base):
+    base["vehicle"] = []
+    err = error_of(base)
+    assert err.path == "vehicle" and "unknown key" in str(err)
+    assert "one of: algorithm, defaults, ground_nodes, run, vehicles, world" in str(err)
+
+
+def test_unknown_key_in_a_list_item(base):
+    base["vehicles"][1]["adress"] = "udp://:14541"
+    err = error_of(base)
+    assert err.path == "vehicles[1].adress"
+    assert "one of: address, driver, id, options, start" in str(err)
+
+
+def test_duplicate_vehicle_ids(base):
+    base["vehicles"][2]["id"] = "ferry1"
+    err = error_of(base)
+    assert err.path == "vehicles"
+    assert "duplicate vehicle id 'ferry1'" in str(err)
+
+
+def test_no_vehicles(base):
+    base["vehicles"] = []
+    err = error_of(base)
+    assert err.path == "vehicles" and "at least 1" in str(err)
+
+
+def test_vehicle_start_needs_three_coordinates(base):
+    base["vehicles"][1]["start"] = [0, 0]
+    err = error_of(base)
+    assert err.path.startswith("vehicles[1].start")
+
+
+@pytest.mark.parametrize("lo, hi", [(40.0, 30.0), (30.0, 30.0)])
+def test_bad_geofence_band(base, lo, hi):
+    base["world"]["geofence"]["altitude_min_m"] = lo
+    base["world"]["geofence"]["altitude_max_m"] = hi
+    err = error_of(base)
+    assert err.path == "world.geofence"
+    assert "altitude_min_m must be below altitude_max_m" in str(err)
+    assert err.value["altitude_min_m"] == lo  # the offending mapping is reported
+
+
+def test_geofence_needs_three_vertices(base):
+    base["world"]["geofence"]["polygon"] = [[0, 0], [1, 1]]
+    err = error_of(base)
+    assert err.path == "world.geofence.polygon" and "at least 3" in str(err)
+
+
+def test_geofence_frame_must_be_local_or_geodetic(base):
+    base["world"]["geofence"]["frame"] = "ned"
+    err = error_of(base)
+    assert err.path == "world.geofence.frame" and "'local' or 'geodetic'" in str(err)
+
+
+def test_unknown_driver_lists_the_known_ones(base):
+    base["vehicles"][1]["driver"] = "simm"
+    err = error_of(base)
+    assert isinstance(err, PluginNotFound)
+    assert err.path == "vehicles[1].driver"
+    assert str(err) == "vehicles[1].driver: unknown driver 'simm' (expected one of: mock, sim)"
+    assert err.value == "simm"
+
+
+def test_unknown_default_driver_is_reported_where_it_was_written(base):
+    base["defaults"]["driver"] = "px9"
+    err = error_of(base)
+    assert err.path == "defaults.driver" and "unknown driver 'px9'" in str(err) and "mock, sim" in str(err)
+    base["vehicles"][0]["driver"] = "sim"  # a vehicle naming its own driver is not affected by the default
+    base["vehicles"][1]["driver"] = "mock"
+    base["vehicles"][2]["driver"] = "simm"
+    assert error_of(base).path == "vehicles[2].driver"
+
+
+def test_unknown_algorithm_lists_the_known_ones(base):
+    base["algorithm"]["name"] = "patrl"
+    err = error_of(base)
+    assert isinstance(err, PluginNotFound)
+    assert err.path == "algorithm.name"
+    assert "unknown algorithm 'patrl'" in str(err) and "one of: patrol" in str(err)
+
+
+def test_plugins_are_not_resolved_when_not_asked(base):
+    base["vehicles"][1]["driver"] = "simm"
+    base["algorithm"]["name"] = "patrl"
+    cfg = parse_config(base, check_plugins=False)
+    assert cfg.driver_of(cfg.vehicles[1]) == "simm"
+
+
+def test_bad_driver_option_value(base):
+    base["vehicles"][0]["options"] = {"max_accel_m_s2": -1}
+    err = error_of(base)
+    assert err.path == "vehicles[0].options.max_accel_m_s2"
+    assert str(err).startswith("vehicles[0].options.max_accel_m_s2: bad value -1")
+    assert "greater than 0" in str(err)
+    assert err.value == -1 and "greater than 0" in err.expected
+
+
+def test_unknown_driver_option(base):
+    base["vehicles"][2]["options"] = {"max_acel_m_s2": 1.0}
+    err = error_of(base)
+    assert err.path == "vehicles[2].options.max_acel_m_s2" and "unknown key" in str(err)
+    assert "max_accel_m_s2" in err.expected and "climb_rate_m_s" in err.expected  # the sim's options
+
+
+def test_option_of_another_driver_is_unknown_to_this_one(base):
+    base["vehicles"][2]["driver"] = "mock"
+    base["vehicles"][2]["options"] = {"max_accel_m_s2": 1.0}  # a sim option
+    err = error_of(base)
+    assert err.path == "vehicles[2].options.max_accel_m_s2" and "unknown key" in str(err)
+
+
+def test_bad_default_option_is_reported_where_it_was_written(base):
+    base["defaults"]["options"] = {"max_accel_m_s2": 0}
+    err = error_of(base)
+    assert err.path == "defaults.options.max_accel_m_s2"
+    assert "bad value 0" in str(err) and "greater than 0" in str(err)
+
+
+@pytest.mark.parametrize("value, expectation", [(-1, "greater than 0"), ("fast", "valid number"),
+                                                (0, "greater than 0")])
+def test_bad_algorithm_params(base, value, expectation):
+    base["algorithm"]["params"]["speed_m_s"] = value
+    err = error_of(base)
+    assert err.path == "algorithm.params.speed_m_s"
+    assert str(err).startswith(f"algorithm.params.speed_m_s: bad value {value!r}")
+    assert expectation in str(err) and err.value == value
+
+
+def test_missing_and_unknown_algorithm_params(base):
+    del base["algorithm"]["params"]["speed_m_s"]
+    err = error_of(base)
+    assert err.path == "algorithm.params.speed_m_s" and "missing key" in str(err)
+    base["algorithm"]["params"].update(speed_m_s=1.0, sped=2.0)
+    err = error_of(base)
+    assert err.path == "algorithm.params.sped" and "unknown key" in str(err)
+
+
+def test_several_errors_are_counted(base):
+    base["run"]["duration_s"] = -1
+    base["world"]["origin"]["lat_deg"] = 100
+    err = error_of(base)
+    assert "(and 1 more error)" in str(err)
+    assert len(err.all_errors) == 2  # type: ignore[attr-defined]
+
+
+def test_manual_autonomy_needs_real_time(base):
+    base["run"].update(autonomy="manual", clock="virtual")
+    err = error_of(base)
+    assert err.path == "run.autonomy" and "real time" in str(err)
+
+
+def test_non_mapping_data():
+    for data in ([1, 2], "text", 3, None):
+        err = error_of(data)
+        assert "must be a mapping" in str(err)
+        assert isinstance(err, HailError)
+
+
+# -- files ----------------------------------------------------------------------------
+
+
+def test_invalid_yaml_gives_the_line():
+    with pytest.raises(ConfigError) as info:
+        load_config(DATA / "invalid_yaml.yaml")
+    msg = str(info.value)
+    assert "invalid_yaml.yaml is not valid YAML" in msg
+    assert "line 6" in msg
+
+
+def test_yaml_with_a_tab_gives_the_line(tmp_path):
+    f = tmp_path / "tab.yaml"
+    f.write_text("run:\n  duration_s: 5\n\tseed: 1\n")
+    with pytest.raises(ConfigError, match=r"not valid YAML at line 3"):
+        load_config(f)
+
+
+def test_non_mapping_file():
+    with pytest.raises(ConfigError, match="must be a mapping, not list"):
+        load_config(DATA / "not_a_mapping.yaml")
+
+
+def test_empty_file(tmp_path):
+    f = tmp_path / "empty.yaml"
+    f.write_text("")
+    with pytest.raises(ConfigError, match="must be a mapping"):
+        load_config(f)
+
+
+def test_missing_file(tmp_path):
+    with pytest.raises(ConfigError) as info:
+        load_config(tmp_path / "nope.yaml")
+    assert "cannot read" in str(info.value) and "nope.yaml" in str(info.value)
+    assert "No such file" in str(info.value)
+
+
+def test_directory_instead_of_file(tmp_path):
+    with pytest.raises(ConfigError, match="cannot read"):
+        load_config(tmp_path)
+
+
+def test_unknown_driver_file():
+    with pytest.raises(ConfigError, match=r"^vehicles\[1\]\.driver: unknown driver 'simm' \(expected one of: mock, sim\)$"):
+        load_config(DATA / "unknown_driver.yaml")
+
+
+# -- defaults and overrides ------------------------------------------------------------
+
+
+def test_defaults_merging():
+    cfg = load_config(DATA / "defaults.yaml")
+    a, b, c = cfg.vehicles
+    assert [cfg.driver_of(v) for v in (a, b, c)] == ["mock", "mock", "sim"]
+    assert cfg.options_of(a) == {"telemetry_period_s": 0.25, "climb_rate_m_s": 3.0}
+    assert cfg.options_of(b) == {"telemetry_period_s": 0.25, "climb_rate_m_s": 1.5}  # the vehicle's own wins
+    assert cfg.options_of(c) == {"telemetry_period_s": 0.25, "climb_rate_m_s": 3.0}
+
+
+def test_driver_defaults_to_sim(base):
+    del base["defaults"]
+    cfg = parse_config(base)
+    assert {cfg.driver_of(v) for v in cfg.vehicles} == {"sim"}
+    assert cfg.options_of(cfg.vehicles[0]) == {}
+
+
+def test_overrides_by_dotted_key():
+    cfg = load_config(EXAMPLE, {"run.duration_s": 60, "run.seed": 7, "defaults.driver": "mock"})
+    assert cfg.run.duration_s == 60 and cfg.run.seed == 7
+    assert {cfg.driver_of(v) for v in cfg.vehicles} == {"mock"}
+    cfg = load_config(EXAMPLE, {"run.log.format": "csv", "world.readiness.max_telemetry_age_s": 2.5})
+    assert cfg.run.log.format == "csv" and cfg.world.readiness.max_telemetry_age_s == 2.5
+
+
+def test_overrides_are_validated():
+    with pytest.raises(ConfigError) as info:
+        load_config(EXAMPLE, {"run.duration_s": -3})
+    assert info.value.path == "run.duration_s"
+    with pytest.raises(ConfigError, match=r"^defaults\.driver: unknown driver 'nope'"):
+        load_config(EXAMPLE, {"defaults.driver": "nope"})
+
+
+def test_overrides_on_a_non_mapping_are_config_errors(tmp_path):
+    with pytest.raises(ConfigError, match="must be a mapping"):
+        load_config(DATA / "not_a_mapping.yaml", {"defaults.driver": "mock"})
+    f = tmp_path / "run_is_a_number.yaml"
+    f.write_text("run: 5\nvehicles: [{id: a}]\nalgorithm: {name: patrol}\n")
+    with pytest.raises(ConfigError) as info:
+        load_config(f, {"run.duration_s": 3})
+    assert info.value.path == "run"
+
+
+def test_defaults_for_omitted_sections(base):
+    del base["world"]
+    cfg = parse_config(base)
+    assert cfg.world.geofence is None
+    assert math.isinf(cfg.world.limits.max_speed_m_s)
+    assert cfg.world.readiness.max_telemetry_age_s == 1.0
+    assert cfg.run.launch.altitude_m == 10.0
+
+
+def test_ground_nodes_keep_algorithm_specific_attributes(base):
+    base["ground_nodes"] = [{"id": "g1", "position": [10, 20, 0], "rate_pkt_s": 4}]
+    cfg = parse_config(copy.deepcopy(base))
+    g = cfg.ground_nodes[0]
+    assert g.id == "g1" and g.position == (10.0, 20.0, 0.0) and g.rate_pkt_s == 4
+    base["ground_nodes"] = [{"id": "g1"}]
+    assert error_of(base).path == "ground_nodes[0].position"

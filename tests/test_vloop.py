@@ -1,0 +1,301 @@
+"""Virtual time: the loop jumps to timers, reports deadlocks, still hears other threads;
+``hail.clock`` follows whichever loop runs."""
+
+from __future__ import annotations
+
+import asyncio
+import threading
+import time
+
+import pytest
+
+from hail import DeadlockError, HailError, clock
+from hail.vloop import VirtualTimeLoop, is_virtual, new_virtual_loop, run_virtual
+
+
+# -- the loop jumps ---------------------------------------------------------------------
+
+
+async def test_long_sleep_takes_no_wall_time():
+    loop = asyncio.get_running_loop()
+    assert isinstance(loop, VirtualTimeLoop) and is_virtual()  # the bundled plugin's loop
+    t0 = loop.time()
+    wall0 = time.perf_counter()
+    await asyncio.sleep(900)
+    wall_s = time.perf_counter() - wall0
+    print(f"asyncio.sleep(900) took {wall_s * 1e3:.2f} ms wall")
+    assert loop.time() - t0 == 900.0
+    assert wall_s < 5.0  # a real sleep would take 15 minutes
+
+
+def test_run_virtual_starts_at_zero_and_returns_the_result():
+    async def main():
+        t0 = asyncio.get_running_loop().time()
+        await asyncio.sleep(3600 * 24)  # longer than asyncio's maximum select timeout
+        return t0, asyncio.get_running_loop().time()
+
+    assert run_virtual(main()) == (0.0, 3600 * 24)
+
+
+def run_in_thread(coro, timeout_s: float = 20.0):
+    """run_virtual in a daemon thread, so a livelocked loop fails the test instead of hanging the suite."""
+    out = {}
+
+    def target():
+        try:
+            out["value"] = run_virtual(coro)
+        except BaseException as exc:  # noqa: BLE001 - handed back to the test
+            out["error"] = exc
+
+    th = threading.Thread(target=target, daemon=True)
+    th.start()
+    th.join(timeout_s)
+    assert not th.is_alive(), "the virtual-time loop is stuck"
+    if "error" in out:
+        raise out["error"]
+    return out["value"]
+
+
+@pytest.mark.parametrize("days", [100, 365, 3650])
+def test_very_long_runs_do_not_livelock(days):
+    """Past 2**24 s, ``time + clock resolution`` rounds to ``time``; timers must still fire."""
+
+    async def main():
+        ticks = 0
+        for _ in range(3):
+            await asyncio.sleep(86400 * days / 3)
+            ticks += 1
+        return ticks, asyncio.get_running_loop().time()
+
+    ticks, t = run_in_thread(main())
+    assert ticks == 3
+    assert t == pytest.approx(86400 * days, rel=1e-12)
+
+
+def test_a_timer_due_exactly_now_runs_late_in_a_long_run():
+    async def main():
+        loop = asyncio.get_running_loop()
+        await asyncio.sleep(2.0 ** 25)
+        fut = loop.create_future()
+        loop.call_at(loop.time(), fut.set_result, "ran")  # what the simulator does for an instant event
+        first = await fut
+        loop.call_later(0, lambda: None)
+        await asyncio.sleep(1.0)
+        return first, loop.time()
+
+    first, t = run_in_thread(main())
+    assert first == "ran" and t == pytest.approx(2.0 ** 25 + 1.0, rel=1e-12)
+
+
+async def test_timers_fire_in_order_at_their_exact_times():
+    loop = asyncio.get_running_loop()
+    fired = []
+    for t in (5.0, 0.5, 2.0, 2.0, 1e-3):
+        loop.call_later(t, lambda t=t: fired.append((t, loop.time())))
+    await asyncio.sleep(10)
+    assert [t for t, _ in fired] == [1e-3, 0.5, 2.0, 2.0, 5.0]
+    assert all(at == pytest.approx(t, abs=1e-12) for t, at in fired)
+
+
+async def test_concurrent_sleepers_wake_at_their_own_times():
+    loop = asyncio.get_running_loop()
+    woke = {}
+
+    async def sleeper(name, s):
+        await asyncio.sleep(s)
+        woke[name] = loop.time()
+
+    t0 = loop.time()
+    await asyncio.gather(sleeper("a", 30), sleeper("b", 10), sleeper("c", 20))
+    assert {k: v - t0 for k, v in woke.items()} == {"a": 30.0, "b": 10.0, "c": 20.0}
+    assert loop.time() - t0 == 30.0  # gather ended with the last sleeper, not later
+
+
+async def test_repeated_short_sleeps_do_not_drift():
+    t0 = clock.now()
+    for _ in range(3000):
+        await clock.sleep(0.1)
+    assert clock.now() - t0 == pytest.approx(300.0, abs=1e-6)
+
+
+async def test_ready_callbacks_run_before_time_advances():
+    loop = asyncio.get_running_loop()
+    t0 = loop.time()
+    for _ in range(100):
+        await asyncio.sleep(0)
+    assert loop.time() == t0
+    loop.call_later(1.0, lambda: None)
+    fut = loop.create_future()
+    loop.call_soon(fut.set_result, "soon")
+    assert await fut == "soon" and loop.time() == t0
+
+
+# -- deadlock --------------------------------------------------------------------------
+
+
+def test_waiting_for_a_future_nobody_resolves_raises_deadlock():
+    async def stuck():
+        await asyncio.sleep(42)
+        await asyncio.get_running_loop().create_future()
+
+    wall0 = time.perf_counter()
+    with pytest.raises(DeadlockError) as info:
+        run_virtual(stuck(), deadlock_grace_s=0.05)
+    assert isinstance(info.value, HailError)
+    assert "t=42.000" in str(info.value)
+    assert time.perf_counter() - wall0 < 10.0  # it did not hang
+
+
+def test_deadlock_between_two_tasks_is_reported():
+    async def main():
+        a, b = asyncio.Event(), asyncio.Event()
+
+        async def first():
+            await b.wait()
+            a.set()
+
+        async def second():
+            await a.wait()
+            b.set()
+
+        await asyncio.gather(first(), second())
+
+    with pytest.raises(DeadlockError, match="deadlocked"):
+        run_virtual(main(), deadlock_grace_s=0.05)
+
+
+def test_deadlock_error_inside_a_test_loop_fixture(virtual_run):
+    async def stuck():
+        await asyncio.Event().wait()
+
+    with pytest.raises(DeadlockError):
+        virtual_run(stuck())
+
+
+# -- other threads -----------------------------------------------------------------------
+
+
+def test_call_soon_threadsafe_from_a_thread_wakes_the_loop():
+    async def main():
+        loop = asyncio.get_running_loop()
+        fut = loop.create_future()
+
+        def worker():
+            time.sleep(0.05)  # real time, while the loop has nothing else to do
+            loop.call_soon_threadsafe(fut.set_result, 42)
+
+        threading.Thread(target=worker, daemon=True).start()
+        value = await fut
+        return value, loop.time()
+
+    # A grace far longer than the worker needs, so only a missing wake-up could fail this.
+    value, t = run_virtual(main(), deadlock_grace_s=2.0)
+    assert value == 42
+    assert t == 0.0  # waiting on another thread does not advance virtual time
+
+
+def test_executor_jobs_complete():
+    async def main():
+        loop = asyncio.get_running_loop()
+        return await loop.run_in_executor(None, lambda: (time.sleep(0.02), "done")[1])
+
+    assert run_virtual(main(), deadlock_grace_s=2.0) == "done"
+
+
+def test_a_thread_slower_than_the_grace_is_reported_as_deadlock():
+    timers = []
+
+    async def main():
+        loop = asyncio.get_running_loop()
+        fut = loop.create_future()
+        timer = threading.Timer(1.0, lambda: None if loop.is_closed() else loop.call_soon_threadsafe(fut.cancel))
+        timer.daemon = True
+        timers.append(timer)
+        timer.start()
+        await fut
+
+    try:
+        with pytest.raises(DeadlockError):
+            run_virtual(main(), deadlock_grace_s=0.05)
+    finally:
+        for t in timers:
+            t.cancel()
+
+
+def test_new_virtual_loop_can_be_driven_by_hand():
+    loop = new_virtual_loop()
+    try:
+        assert loop.virtual and loop.time() == 0.0
+        loop.run_until_complete(asyncio.sleep(7.5))
+        assert loop.time() == 7.5
+    finally:
+        loop.close()
+
+
+# -- hail.clock ------------------------------------------------------------------------
+
+
+async def test_clock_now_follows_the_loop_from_its_epoch():
+    assert clock.now() == asyncio.get_running_loop().time()  # no epoch set: the loop's own zero
+    await clock.sleep(12.5)
+    clock.set_epoch()
+    assert clock.now() == 0.0
+    await clock.sleep(2.5)
+    assert clock.now() == 2.5
+
+
+async def test_sleep_until():
+    clock.set_epoch()
+    await clock.sleep_until(10.0)
+    assert clock.now() == 10.0
+    await clock.sleep_until(4.0)  # already past: returns at once
+    assert clock.now() == 10.0
+    await clock.sleep(-3)  # negative: no error, no wait
+    assert clock.now() == 10.0
+
+
+async def test_timeout_fires_after_exactly_that_much_loop_time():
+    clock.set_epoch()
+    with pytest.raises(TimeoutError):
+        async with clock.timeout(5):
+            await clock.sleep(60)
+    assert clock.now() == 5.0
+    async with clock.timeout(5):  # finishing in time is fine
+        await clock.sleep(4.999)
+    assert clock.now() == pytest.approx(9.999)
+    async with clock.timeout(None):  # no limit
+        await clock.sleep(1000)
+
+
+async def test_wait_for():
+    clock.set_epoch()
+
+    async def answer(after_s):
+        await clock.sleep(after_s)
+        return "yes"
+
+    assert await clock.wait_for(answer(3), 10) == "yes"
+    assert clock.now() == 3.0
+    with pytest.raises(TimeoutError):
+        await clock.wait_for(answer(30), 10)
+    assert clock.now() == 13.0
+    assert await clock.wait_for(answer(100), None) == "yes"
+
+
+def test_clock_needs_a_running_loop():
+    with pytest.raises(RuntimeError):
+        clock.now()
+
+
+@pytest.mark.realtime
+async def test_clock_follows_the_wall_on_an_ordinary_loop():
+    loop = asyncio.get_running_loop()
+    assert not is_virtual(loop) and not isinstance(loop, VirtualTimeLoop)
+    clock.set_epoch()
+    wall0 = time.monotonic()
+    await clock.sleep(0.05)
+    assert clock.now() >= 0.04
+    assert time.monotonic() - wall0 >= 0.04
+    with pytest.raises(TimeoutError):
+        async with clock.timeout(0.02):
+            await asyncio.Event().wait()  # on a real loop this just waits; the timeout ends it
