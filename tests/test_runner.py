@@ -363,8 +363,8 @@ def test_reporter_is_told(clean_registry):
         def started(self, swarm, virtual, duration_s):
             self.calls.append(("started", virtual, duration_s, len(swarm)))
 
-        def tick(self, now_s, swarm):
-            self.calls.append(("tick", now_s))
+        def tick(self, now_s, swarm, force=False):
+            self.calls.append(("tick", now_s, force))
 
         def finished(self):
             self.calls.append(("finished",))
@@ -375,6 +375,7 @@ def test_reporter_is_told(clean_registry):
     assert rep.calls[-1] == ("finished",)
     ticks = [c[1] for c in rep.calls if c[0] == "tick"]
     assert len(ticks) > 100 and ticks == sorted(ticks) and ticks[-1] <= 300
+    assert rep.calls[-2] == ("tick", 300, True)  # the final state is always shown
 
 
 def test_virtual_clock_with_a_real_time_driver_is_refused(clean_registry):
