@@ -9,21 +9,20 @@ for virtual loops, the loop's raw time for real ones).
 from __future__ import annotations
 
 import asyncio
-import weakref
 
-_epochs: "weakref.WeakKeyDictionary[asyncio.AbstractEventLoop, float]" = weakref.WeakKeyDictionary()
+_EPOCH_ATTR = "_hail_epoch_s"  # kept on the loop object itself: read on every now()
 
 
 def set_epoch(loop: asyncio.AbstractEventLoop | None = None) -> None:
     """Make ``now()`` read 0 at this instant on ``loop`` (the running loop by default)."""
     loop = loop or asyncio.get_running_loop()
-    _epochs[loop] = loop.time()
+    setattr(loop, _EPOCH_ATTR, loop.time())
 
 
 def now() -> float:
     """Seconds since the run's epoch, on the running loop's clock."""
     loop = asyncio.get_running_loop()
-    return loop.time() - _epochs.get(loop, 0.0)
+    return loop.time() - getattr(loop, _EPOCH_ATTR, 0.0)
 
 
 async def sleep(seconds: float) -> None:

@@ -54,7 +54,8 @@ class Vehicle:
         self._gate_epoch = 0  # bumped whenever the gate closes
         self._gate_cause: tuple[Reason, str] = (Reason.NOT_AUTONOMOUS, "")
         self._target: Vec3 | None = None
-        self._pending: set[asyncio.Future] = set()  # algorithm commands in flight
+        self._pending: set[asyncio.Task] = set()  # tasks awaiting an algorithm command
+        self._gate_cancelled: set[asyncio.Task] = set()  # of those, the ones the gate cancelled
         self._background: set[asyncio.Task] = set()
         self._states: Broadcast[State] = Broadcast()
         self._autonomy_changed: asyncio.Event | None = None
@@ -206,14 +207,17 @@ class Vehicle:
         self._gate_epoch += 1
         self._gate_cause = (cause, detail)
         self._emit("event", {"vehicle": self.id, "event": "autonomy_off", "detail": f"{cause.value}: {detail}"})
+        if hold:  # scheduled first, so the hold is sent before any cancelled command resumes
+            self._spawn(self._hold_quietly(f"gate closed: {detail}"))
         self._cancel_pending()
         self._signal_autonomy()
-        if hold:
-            self._spawn(self._hold_quietly(f"gate closed: {detail}"))
 
     def _cancel_pending(self) -> None:
-        for fut in list(self._pending):
-            fut.cancel()
+        current = asyncio.current_task()
+        for task in self._pending:
+            if task is not current and not task.done():  # the current one notices the epoch change itself
+                self._gate_cancelled.add(task)
+                task.cancel()
         self._pending.clear()
 
     def _spawn(self, coro) -> None:
@@ -277,20 +281,28 @@ class Vehicle:
         return await self._pending_call(command, self._dispatch("algorithm", command, call, args))
 
     async def _pending_call(self, command: str, coro: Awaitable):
+        """Await ``coro`` in the calling task, registered as pending: closing the gate
+        cancels that task and this turns the cancellation into ``CommandCancelled``.
+        (No extra task per command: this sits on every algorithm command's path.)"""
+        task = asyncio.current_task()
+        assert task is not None
         epoch = self._gate_epoch
-        fut = asyncio.ensure_future(coro)
-        self._pending.add(fut)
+        self._pending.add(task)
         try:
-            return await fut
+            result = await coro
         except asyncio.CancelledError:
-            me = asyncio.current_task()
-            if self._gate_epoch != epoch and (me is None or not me.cancelling()):
-                cause, detail = self._gate_cause
-                raise CommandCancelled(detail, command, cause) from None
-            fut.cancel()
+            if task in self._gate_cancelled:
+                self._gate_cancelled.discard(task)
+                if task.uncancel() == 0:  # nobody else wants this task cancelled
+                    cause, detail = self._gate_cause
+                    raise CommandCancelled(detail, command, cause) from None
             raise
         finally:
-            self._pending.discard(fut)
+            self._pending.discard(task)
+        if self._gate_epoch != epoch:  # the gate closed while the call ran without suspending
+            cause, detail = self._gate_cause
+            raise CommandCancelled(detail, command, cause)
+        return result
 
     # -- command builders (checks + bounds; shared by both paths) -------------------
     def _build_goto(self, point, speed_m_s) -> tuple[Awaitable, dict]:

@@ -54,6 +54,7 @@ class SimDriver(Driver):
         self._periodic_timer: asyncio.TimerHandle | None = None
         self._queue: asyncio.Queue[Telemetry | None] = asyncio.Queue()
         self._connected = self._closed = False
+        self._cached: Telemetry | None = None  # sample() at the latest instant asked
 
     # -- lifecycle ---------------------------------------------------------
     async def connect(self, timeout_s: float = 10.0) -> None:
@@ -73,6 +74,7 @@ class SimDriver(Driver):
         if self._closed:
             return
         self._closed = True
+        self._cached = None
         for timer in (self._event_timer, self._periodic_timer):
             if timer is not None:
                 timer.cancel()
@@ -88,7 +90,13 @@ class SimDriver(Driver):
         self._queue.put_nowait(None)  # a later iterator ends too
 
     def sample(self) -> Telemetry:
-        return self._telemetry_at(clock.now())
+        # The agent asks several times per instant (gate, bounds, arrival); every state
+        # change goes through _emit, which drops this cache.
+        t = clock.now()
+        cached = self._cached
+        if cached is None or cached.time_s != t:
+            cached = self._cached = self._telemetry_at(t)
+        return cached
 
     def stopping_time_s(self, speed_m_s: float) -> float:
         a = self.opts.max_accel_m_s2
@@ -113,6 +121,7 @@ class SimDriver(Driver):
         return max(0.0, self._battery - self.opts.battery_drain_per_s * (t_s - self._air_since_s))
 
     def _emit(self, t_s: float | None = None) -> None:
+        self._cached = None
         self._queue.put_nowait(self._telemetry_at(clock.now() if t_s is None else t_s))
         self.world.events += 1
 
