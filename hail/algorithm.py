@@ -28,6 +28,7 @@ class AlgorithmContext:
     rng: np.random.Generator
     duration_s: float
     params: Any
+    comms: Any = None  # hail.comms.Medium: radios for ground nodes and vehicles
 
     def agent(self, vehicle_id: str) -> MobilityAgent:
         for a in self.agents:

@@ -67,6 +67,8 @@ def _print_summary(result, cfg) -> None:
         pos = "(" + ", ".join(f"{c:.1f}" for c in s["position"]) + ")" if s["position"] else "-"
         print(f"  {vid}: {s['accepted']} commands accepted, {s['rejected']} rejected, final position {pos} m")
     for key, value in result.algorithm.items():
+        if isinstance(value, list) and len(value) > 8:
+            value = f"[{len(value)} values]"
         print(f"  {key}: {json.dumps(value) if isinstance(value, (dict, list)) else value}")
     if result.log_dir:
         print(f"  log: {result.log_dir}")
@@ -98,6 +100,11 @@ def cmd_run(args) -> int:
     return 1 if result.stopped_by == "error" else 0
 
 
+def cmd_experiment(args) -> int:
+    main_fn = registry.load(registry.EXPERIMENTS, args.name, "experiment")
+    return int(main_fn(args.args) or 0)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hail", description="Run swarm algorithms on simulated and real vehicles.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -117,6 +124,12 @@ def build_parser() -> argparse.ArgumentParser:
     v.add_argument("config")
     v.set_defaults(fn=cmd_validate)
 
+    e = sub.add_parser("experiment", help="run a registered experiment (e.g. stigmergy); NAME --help for its options",
+                       add_help=False)
+    e.add_argument("name", help=f"experiment name ({', '.join(registry.names(registry.EXPERIMENTS)) or 'none'})")
+    e.add_argument("args", nargs=argparse.REMAINDER, help="the experiment's own options")
+    e.set_defaults(fn=cmd_experiment)
+
     d = sub.add_parser("drivers", help="list installed drivers and what they support")
     d.set_defaults(fn=cmd_drivers)
     return p
@@ -132,6 +145,8 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(str(exc), 1)
     except KeyboardInterrupt:
         return _fail("interrupted", 130)
+    except BrokenPipeError:  # output piped into head and friends
+        return 0
 
 
 if __name__ == "__main__":

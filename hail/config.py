@@ -56,11 +56,22 @@ class ReadinessConfig(_Model):
     max_telemetry_age_s: float = Field(default=1.0, gt=0)
 
 
+class CommsConfig(_Model):
+    model: Literal["disk", "lognormal"] = "disk"
+    range_m: float = Field(default=1.0, gt=0)
+    horizontal: bool = True  # range measured in the horizontal plane
+    path_loss_exponent: float = Field(default=3.0, gt=0)  # lognormal only
+    sigma_db: float = Field(default=4.0, ge=0)  # lognormal only
+    association_delay_s: float = Field(default=0.0, ge=0)  # link set-up before each exchange
+    ground_to_ground: bool = False  # ground nodes hear each other
+
+
 class WorldConfig(_Model):
     origin: OriginConfig = OriginConfig(lat_deg=0.0, lon_deg=0.0)
     geofence: GeofenceConfig | None = None
     limits: LimitsConfig = LimitsConfig()
     readiness: ReadinessConfig = ReadinessConfig()
+    comms: CommsConfig = CommsConfig()
 
 
 class VehicleDefaults(_Model):
@@ -131,6 +142,16 @@ class Config(_Model):
                 raise ValueError(f"duplicate vehicle id '{v.id}'")
             seen.add(v.id)
         return vehicles
+
+    @model_validator(mode="after")
+    def _distinct_node_ids(self):
+        vehicle_ids = {v.id for v in self.vehicles}
+        seen = set()
+        for node in self.ground_nodes:
+            if node.id in vehicle_ids or node.id in seen:
+                raise ValueError(f"ground node id '{node.id}' is already used")
+            seen.add(node.id)
+        return self
 
     def driver_of(self, vehicle: VehicleConfig) -> str:
         return vehicle.driver or self.defaults.driver or "sim"

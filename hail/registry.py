@@ -15,8 +15,9 @@ from .errors import PluginNotFound
 
 DRIVERS = "hail.drivers"
 ALGORITHMS = "hail.algorithms"
+EXPERIMENTS = "hail.experiments"  # callables main(argv) -> exit code, run by ``hail experiment NAME``
 
-_local: dict[str, dict[str, Any]] = {DRIVERS: {}, ALGORITHMS: {}}
+_local: dict[str, dict[str, Any]] = {DRIVERS: {}, ALGORITHMS: {}, EXPERIMENTS: {}}
 _loaded: dict[tuple[str, str], Any] = {}
 
 
@@ -56,7 +57,7 @@ def load(group: str, name: str, path: str = "") -> Any:
     else:
         eps = _entry_points(group)
         if name not in eps:
-            kind = "driver" if group == DRIVERS else "algorithm"
+            kind = {DRIVERS: "driver", ALGORITHMS: "algorithm", EXPERIMENTS: "experiment"}[group]
             known = ", ".join(names(group)) or "none"
             raise PluginNotFound(path, f"unknown {kind} '{name}'", name, f"one of: {known}")
         try:

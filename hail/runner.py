@@ -30,7 +30,7 @@ from .swarm import Swarm
 from .types import Vec3
 from .vehicle import Vehicle
 from .vloop import VirtualTimeLoop
-from .world import bounds_of, frame_of
+from .world import bounds_of, frame_of, medium_of
 
 STOP_TIMEOUT_S = 10.0  # bound on the final hold/land so a dead link cannot hang shutdown
 LAND_TIMEOUT_S = 120.0  # with on_stop: land, how long to wait for touchdown before closing the links
@@ -112,8 +112,9 @@ async def run_async(cfg: Config, *, log_dir: str | Path | None = None, reporter:
     params_model = getattr(algo_cls, "Params", None)
     params = params_model.model_validate(cfg.algorithm.params) if params_model else dict(cfg.algorithm.params)
     algorithm = algo_cls(params)
-    ctx = AlgorithmContext(swarm.agents, tuple(cfg.ground_nodes), frame, bounds, recorder,
-                           np.random.default_rng(cfg.run.seed), cfg.run.duration_s, params)
+    rng = np.random.default_rng(cfg.run.seed)
+    ctx = AlgorithmContext(swarm.agents, tuple(cfg.ground_nodes), frame, bounds, recorder, rng,
+                           cfg.run.duration_s, params, medium_of(cfg, swarm, rng))
 
     result = RunResult("error", "virtual" if virtual else "real", 0.0, 0.0, recorder=recorder,
                        log_dir=str(folder) if folder else None)

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import numpy as np
+
 from .bounds import Bounds, Geofence, Limits
+from .comms import Medium, link_model
 from .config import Config
 from .frames import Frame
 from .types import Geodetic
@@ -24,3 +27,17 @@ def bounds_of(cfg: Config, frame: Frame) -> Bounds:
         else:
             fence = Geofence(tuple(tuple(p) for p in g.polygon), g.altitude_min_m, g.altitude_max_m)
     return Bounds(lim, fence)
+
+
+def medium_of(cfg: Config, swarm, rng: np.random.Generator) -> Medium:
+    """The radio medium with a radio for every ground node and vehicle (vehicles hear at their live position)."""
+    c = cfg.world.comms
+    link = link_model(c.model, c.range_m, horizontal=c.horizontal, path_loss_exponent=c.path_loss_exponent,
+                      sigma_db=c.sigma_db)
+    medium = Medium(link, np.random.default_rng(rng.integers(2**63)), c.association_delay_s, c.ground_to_ground)
+    for node in cfg.ground_nodes:
+        pos = tuple(node.position)
+        medium.attach(node.id, lambda p=pos: p, ground=True)
+    for v in swarm:
+        medium.attach(v.id, lambda v=v: v.state.position)
+    return medium

@@ -1,0 +1,129 @@
+"""``Stigmergy``: the stigmergic data-ferrying algorithm as a HAIL algorithm."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from hail import Algorithm, AlgorithmContext, clock
+
+from . import metrics
+from .analysis import predict
+from .datastore import DeliveryLog
+from .nodes import Ferry, UserNode
+
+
+class StigmergyParams(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+    s_min: float = Field(gt=0)  # m/s (units per step in the paper's simulation)
+    s_max: float = Field(gt=0)
+    decay_s: float = Field(gt=0)  # T: pheromone decays from 1 to 0 in this time
+    packet_period_s: float = Field(default=1.0, gt=0)  # every user generates a packet this often
+    initial_speeds: list[float] | None = None  # per ferry; None: uniform in [s_min, s_max]
+    tail_fraction: float = Field(default=0.1, gt=0, le=1)  # "final" values over this end of the run
+    convergence_tolerance_s: float = Field(default=1.0, gt=0)  # service-time rule (1 s in the flights)
+    speed_tolerance: float | None = None  # speed-convergence band (default 2% of s_max - s_min)
+    arrival_tolerance_m: float | None = None  # default: the radio range
+    leg_timeout_s: float = Field(default=3600.0, gt=0)
+    exchange_timeout_s: float = Field(default=30.0, gt=0)
+
+    @model_validator(mode="after")
+    def _order(self):
+        if self.s_min > self.s_max:
+            raise ValueError("s_min must not exceed s_max")
+        return self
+
+
+def first_user(polygon, xy) -> int:
+    """The user a ferry at ``xy`` heads for: the end of the route edge it is on (nearest edge)."""
+    n = len(polygon)
+    best = None
+    for i in range(n):
+        a, b = polygon[i], polygon[(i + 1) % n]
+        dx, dy = b[0] - a[0], b[1] - a[1]
+        length2 = dx * dx + dy * dy
+        t = 0.0 if length2 == 0 else max(0.0, min(1.0, ((xy[0] - a[0]) * dx + (xy[1] - a[1]) * dy) / length2))
+        d = math.hypot(a[0] + t * dx - xy[0], a[1] + t * dy - xy[1])
+        key = (round(d, 9), math.dist(b, xy))  # tie (at a vertex): the edge ending there
+        if best is None or key < best[0]:
+            best = (key, (i + 1) % n)
+    return best[1]
+
+
+class Stigmergy(Algorithm):
+    Params = StigmergyParams
+
+    def __init__(self, params: StigmergyParams):
+        super().__init__(params)
+        self.ferries: list[Ferry] = []
+        self.users: list[UserNode] = []
+        self.log = DeliveryLog()
+        self.polygon: list[tuple[float, float]] = []
+        self.end_positions: list[float] = []
+        self.duration_s = 0.0
+
+    async def run(self, ctx: AlgorithmContext) -> None:
+        p = self.params
+        if len(ctx.ground_nodes) < 3:
+            raise ValueError("stigmergy needs at least three ground nodes (the polygon of users)")
+        if ctx.comms is None:
+            raise ValueError("stigmergy needs a radio medium (world.comms)")
+        self.duration_s = ctx.duration_s
+        self.polygon = [tuple(node.position[:2]) for node in ctx.ground_nodes]
+        route = [(node.id, tuple(node.position[:2])) for node in ctx.ground_nodes]
+        n = len(route)
+        self.users = [UserNode(i, n, p.decay_s, p.packet_period_s, self.log) for i in range(n)]
+        speeds = p.initial_speeds or [float(ctx.rng.uniform(p.s_min, p.s_max)) for _ in ctx.agents]
+        if len(speeds) != len(ctx.agents):
+            raise ValueError(f"initial_speeds has {len(speeds)} entries for {len(ctx.agents)} ferries")
+        tolerance_m = p.arrival_tolerance_m or getattr(ctx.comms.link, "range_m", 0.5)
+        self.ferries = [
+            Ferry(agent, ctx.comms.radios[agent.id], route, first_user(self.polygon, agent.state.position[:2]),
+                  speed, p, ctx.recorder, tolerance_m)
+            for agent, speed in zip(ctx.agents, speeds)
+        ]
+        tasks = [asyncio.ensure_future(u.run(ctx.comms.radios[uid])) for u, (uid, _) in zip(self.users, route)]
+        tasks += [asyncio.ensure_future(f.run()) for f in self.ferries]
+        try:
+            await asyncio.gather(*tasks)
+        finally:
+            # The run's end: where the ferries are now, before the runner holds them.
+            self.end_positions = [metrics.route_position(self.polygon, f.next_user, f.agent.state.position[:2])
+                                  for f in self.ferries]
+            self.duration_s = clock.now()
+            for t in tasks:
+                t.cancel()
+
+    def prediction(self):
+        p = self.params
+        return predict(self.polygon, len(self.ferries), p.s_min, p.s_max, p.decay_s)
+
+    def summary(self) -> dict:
+        if not self.ferries:
+            return {}
+        p = self.params
+        end = self.duration_s
+        start = end * (1 - p.tail_fraction)
+        final_speeds = [f.speeds[-1][1] for f in self.ferries]
+        service = [iv for u in self.users for t, iv in metrics.service_intervals(u.visits) if t >= start]
+        if not service:  # fewer visits than the tail holds: take each user's last interval
+            service = [ivs[-1][1] for u in self.users if (ivs := metrics.service_intervals(u.visits))]
+        diss = metrics.dissemination_times(self.log, len(self.users), p.packet_period_s, start, end)
+        gaps = metrics.separations(self.polygon, self.end_positions)
+        band = p.speed_tolerance if p.speed_tolerance is not None else 0.02 * (p.s_max - p.s_min)
+        return {
+            "ferries": len(self.ferries),
+            "final_speed": sum(final_speeds) / len(final_speeds),
+            "final_speeds": final_speeds,
+            "separation": min(gaps) if gaps else None,
+            "service_time": sum(service) / len(service) if service else None,
+            "dissemination_time": float(diss.mean()) if len(diss) else None,
+            "dissemination_times": diss.tolist(),
+            "convergence_time": metrics.service_convergence_time([u.visits for u in self.users], len(self.ferries),
+                                                                 p.convergence_tolerance_s),
+            "speed_convergence_time": metrics.speed_convergence_time([f.speeds for f in self.ferries], band),
+            "contacts": sum(len(f.contacts) for f in self.ferries),
+            "predicted": self.prediction().as_dict(),
+        }

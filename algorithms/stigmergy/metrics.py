@@ -1,0 +1,102 @@
+"""Metrics of one run, from what the node programs recorded.
+
+Windows: "final" values are taken over the last ``tail_fraction`` (10%) of the
+run, as in the paper. Dissemination times are per packet; the experiment pools
+them across runs (their spread is mostly packets waiting for pickup, which is
+what the paper's standard deviation describes).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .analysis import edge_lengths
+from .datastore import DeliveryLog
+
+
+def route_position(polygon, next_user: int, xy) -> float:
+    """Arc length along the route (from user 0, in travel direction) of a ferry heading to ``next_user``."""
+    n = len(polygon)
+    edges = edge_lengths(polygon)
+    prev = (next_user - 1) % n
+    start = sum(edges[:prev])
+    return start + min(edges[prev], math.dist(polygon[prev], xy))
+
+
+def separations(polygon, positions: list[float]) -> list[float]:
+    """Gaps along the route between successive ferries (cyclic)."""
+    if len(positions) < 2:
+        return []
+    perimeter = sum(edge_lengths(polygon))
+    s = sorted(p % perimeter for p in positions)
+    return [(s[(i + 1) % len(s)] - s[i]) % perimeter for i in range(len(s))]
+
+
+def service_intervals(visits: list[tuple[float, str]]) -> list[tuple[float, float]]:
+    """(end time, interval) between successive ferry visits at one user."""
+    times = [t for t, _ in visits]
+    return [(b, b - a) for a, b in zip(times, times[1:])]
+
+
+def dissemination_times(log: DeliveryLog, users: int, packet_period_s: float, window_start_s: float,
+                        window_end_s: float) -> np.ndarray:
+    """Per packet: time from generation until every other user holds it, for packets whose
+    dissemination completed inside the window."""
+    arrivals = log.arrival_times(users)
+    out = []
+    for origin in range(users):
+        series = [arrivals.get((u, origin)) for u in range(users) if u != origin]
+        if any(s is None for s in series):
+            continue  # some user never received this origin's data
+        complete_upto = min(int(marks[-1]) for _, marks in series)
+        if complete_upto < 1:
+            continue
+        k = np.arange(1, complete_upto + 1)
+        done = np.zeros(len(k))
+        for times, marks in series:
+            done = np.maximum(done, times[np.searchsorted(marks, k, side="left")])
+        keep = (done >= window_start_s) & (done <= window_end_s)
+        out.append(done[keep] - k[keep] * packet_period_s)
+    return np.concatenate(out) if out else np.zeros(0)
+
+
+def speed_convergence_time(speeds_by_ferry: list[list[tuple[float, float]]], tolerance: float) -> float | None:
+    """Earliest time after which every ferry's requested speed stays within ``tolerance`` of its final value."""
+    latest = 0.0
+    for speeds in speeds_by_ferry:
+        if not speeds:
+            return None
+        final = speeds[-1][1]
+        t_conv = speeds[0][0]
+        for t, s in speeds:
+            if abs(s - final) > tolerance:
+                t_conv = None
+            elif t_conv is None:
+                t_conv = t
+        if t_conv is None:
+            return None
+        latest = max(latest, t_conv)
+    return latest
+
+
+def service_convergence_time(visits_by_user: list[list[tuple[float, str]]], ferries: int,
+                             tolerance_s: float, laps: int = 3) -> float | None:
+    """The flights' rule: converged once the service times at a node vary by no more than
+    ``tolerance_s`` over ``laps`` successive laps (``laps * ferries`` intervals); the
+    run's time is the latest over nodes."""
+    window = laps * max(1, ferries)
+    latest = 0.0
+    for visits in visits_by_user:
+        intervals = service_intervals(visits)
+        found = None
+        for j in range(window - 1, len(intervals)):
+            chunk = [iv for _, iv in intervals[j - window + 1: j + 1]]
+            if max(chunk) - min(chunk) <= tolerance_s:
+                found = intervals[j][0]
+                break
+        if found is None:
+            return None
+        latest = max(latest, found)
+    return latest

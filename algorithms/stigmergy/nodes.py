@@ -1,0 +1,86 @@
+"""The two node programs: a user (ground) node and a ferry. Both talk only through
+their ``hail.comms.Radio``; the ferry moves only through its mobility agent."""
+
+from __future__ import annotations
+
+import math
+
+from hail import clock
+
+from . import rules
+from .datastore import DeliveryLog, Store, generated_by
+
+VISIT, VISITED = "visit", "visited"
+
+
+class UserNode:
+    """Broadcasts a pheromone decaying since the last ferry visit (eq. 2); on a visit it
+    reports the pheromone, swaps data with the ferry and resets to the maximum."""
+
+    def __init__(self, index: int, users: int, decay_s: float, packet_period_s: float, log: DeliveryLog):
+        self.index = index
+        self.decay_s = decay_s
+        self.packet_period_s = packet_period_s
+        self.store = Store(users)
+        self.log = log
+        self.last_visit_s = -math.inf  # the paper's users start with zero pheromone
+        self.visits: list[tuple[float, str]] = []
+
+    def pheromone(self, t_s: float) -> float:
+        return rules.pheromone(t_s - self.last_visit_s, self.decay_s)
+
+    def visit(self, t_s: float, ferry_id: str, ferry_marks) -> tuple[float, object]:
+        level = self.pheromone(t_s)
+        self.store.hwm[self.index] = generated_by(t_s, self.packet_period_s)
+        old = self.store.merge(ferry_marks)
+        self.log.note(t_s, self.index, old, self.store.hwm)
+        self.last_visit_s = t_s
+        self.visits.append((t_s, ferry_id))
+        return level, self.store.hwm.copy()
+
+    async def run(self, radio) -> None:
+        async for msg in radio:
+            if msg.kind == VISIT:
+                level, marks = self.visit(clock.now(), msg.sender, msg.payload)
+                radio.reply(msg, VISITED, {"pheromone": level, "marks": marks})
+
+
+class Ferry:
+    """Traverses the users' polygon in one direction; at each user reads the pheromone,
+    sets its speed by eq. (1), and moves on to the next user at that speed."""
+
+    def __init__(self, agent, radio, route: list[tuple[str, tuple[float, float]]], first: int, speed_m_s: float,
+                 params, recorder, tolerance_m: float):
+        self.agent = agent
+        self.radio = radio
+        self.route = route
+        self.next_user = first
+        self.speed_m_s = speed_m_s
+        self.p = params
+        self.recorder = recorder
+        self.tolerance_m = tolerance_m
+        self.store = Store(len(route))
+        self.speeds: list[tuple[float, float]] = []  # (t, requested speed)
+        self.contacts: list[tuple[float, int, float]] = []  # (t, user index, pheromone read)
+
+    def _set_speed(self, speed_m_s: float) -> None:
+        self.speed_m_s = speed_m_s
+        self.speeds.append((clock.now(), speed_m_s))
+        self.recorder.record("requested_speed_m_s", speed_m_s, self.agent.id)
+
+    async def run(self) -> None:
+        await self.agent.wait_autonomous()
+        altitude_m = self.agent.state.position.z
+        self._set_speed(self.speed_m_s)
+        p = self.p
+        while True:
+            user_id, (x, y) = self.route[self.next_user]
+            cmd = await self.agent.goto((x, y, altitude_m), self.speed_m_s)
+            await cmd.arrived(self.tolerance_m, p.leg_timeout_s)
+            reply = await self.radio.request(user_id, VISIT, self.store.hwm.copy(), p.exchange_timeout_s)
+            level = reply.payload["pheromone"]
+            self.store.merge(reply.payload["marks"])
+            self.contacts.append((clock.now(), self.next_user, level))
+            self.recorder.record("pheromone", level, self.agent.id, user=user_id)
+            self._set_speed(rules.speed_for(level, p.s_min, p.s_max))
+            self.next_user = (self.next_user + 1) % len(self.route)
