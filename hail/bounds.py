@@ -6,6 +6,7 @@ unless the configuration sets ``clip``.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -104,7 +105,19 @@ class Geofence:
             return False
         return not self._path_crosses_boundary(a, b)
 
+    @functools.cached_property
+    def convex(self) -> bool:
+        """A convex fence holds every straight path between two points it holds."""
+        poly, n, signs = self.polygon, len(self.polygon), set()
+        for i in range(n):
+            cross = _orient(poly[i], poly[(i + 1) % n], poly[(i + 2) % n])
+            if cross:
+                signs.add(cross > 0)
+        return len(signs) <= 1
+
     def _path_crosses_boundary(self, a, b) -> bool:
+        if self.convex:  # callers have checked both ends are inside
+            return False
         poly = self.polygon
         n = len(poly)
         touches = False

@@ -184,9 +184,8 @@ class Medium:
         receiver = self.radios[to]
         self.delivered += 1
         delay_s = self.association_delay_s if reply_to is None else 0.0
-        loop = asyncio.get_running_loop()
         if delay_s > 0:
-            loop.call_later(delay_s, receiver._deliver, msg)
+            asyncio.get_running_loop().call_later(delay_s, receiver._deliver, msg)
         else:
-            loop.call_soon(receiver._deliver, msg)
+            receiver._deliver(msg)  # wakes the receiver on the next iteration, like any future
         return msg

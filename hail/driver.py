@@ -90,6 +90,12 @@ class Driver(abc.ABC):
     def telemetry(self) -> AsyncIterator[Telemetry]:
         """The one upstream of samples; the agent fans it out to subscribers."""
 
+    def push_telemetry(self, callback: Callable[[Telemetry], None]) -> bool:
+        """Optional: deliver each sample by calling ``callback`` at once instead of through
+        ``telemetry()``. In-process drivers (the simulator) accept and return True; the
+        agent then needs no pump task. Drivers doing I/O keep the default (False)."""
+        return False
+
     def sample(self) -> Telemetry | None:
         """The state at this instant, if the driver can compute it (the simulator can)."""
         return None

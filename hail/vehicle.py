@@ -74,7 +74,8 @@ class Vehicle:
         except TimeoutError as exc:
             raise LinkError(f"{self.id}: no vehicle answered within {timeout_s:g} s") from exc
         self._samples = self.driver.sample() is not None
-        self._pump_task = asyncio.get_running_loop().create_task(self._pump(), name=f"hail-pump-{self.id}")
+        if not self.driver.push_telemetry(self._on_telemetry):
+            self._pump_task = asyncio.get_running_loop().create_task(self._pump(), name=f"hail-pump-{self.id}")
         # Return once the first sample is in: until then ``state`` and readiness know nothing.
         try:
             await self.wait_until(lambda s: self._tel is not None, max(0.0, timeout_s - (clock.now() - t0_s)))
@@ -118,6 +119,12 @@ class Vehicle:
         if self._samples and self._tel is not None and self._tel.connected:
             return self.driver.sample() or self._tel
         return self._tel
+
+    @property
+    def position(self) -> Vec3:
+        """The position ``state`` would report, without building a whole State."""
+        tel = self._telemetry_now()
+        return tel.position if tel is not None else Vec3(math.nan, math.nan, math.nan)
 
     @property
     def state(self) -> State:

@@ -17,11 +17,15 @@ import selectors
 from .errors import DeadlockError
 
 
+_POLL_EVERY = 64  # busy iterations between real polls of the file descriptors
+
+
 class _VirtualSelector(selectors.BaseSelector):
     """Wraps the real selector; turns waiting into advancing the loop's clock."""
 
     def __init__(self, loop_ref: "VirtualTimeLoop", deadlock_grace_s: float):
         self._real = selectors.DefaultSelector()
+        self._zero_polls = 0
         self._loop = loop_ref
         self._grace_s = deadlock_grace_s
 
@@ -52,9 +56,15 @@ class _VirtualSelector(selectors.BaseSelector):
             return events
         if timeout > 0:
             self._loop._advance(timeout)
-        else:
-            self._loop._unstick()
-        return self._real.select(0)
+            return self._real.select(0)
+        self._loop._unstick()
+        # Callbacks are ready: poll the real selector (signals, other threads) only now and
+        # then; this path runs once per loop iteration.
+        self._zero_polls += 1
+        if self._zero_polls >= _POLL_EVERY:
+            self._zero_polls = 0
+            return self._real.select(0)
+        return []
 
 
 class VirtualTimeLoop(asyncio.SelectorEventLoop):

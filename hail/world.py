@@ -39,5 +39,5 @@ def medium_of(cfg: Config, swarm, rng: np.random.Generator) -> Medium:
         pos = tuple(node.position)
         medium.attach(node.id, lambda p=pos: p, ground=True)
     for v in swarm:
-        medium.attach(v.id, lambda v=v: v.state.position)
+        medium.attach(v.id, lambda v=v: v.position)
     return medium

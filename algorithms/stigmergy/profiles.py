@@ -34,7 +34,7 @@ class Profile:
 
 PROFILES = {
     "ideal": Profile("ideal"),
-    "emulation": Profile("emulation", max_accel_m_s2=40.0, association_delay_s=1.5),
+    "emulation": Profile("emulation", max_accel_m_s2=40.0, association_delay_s=2.5),
 }
 
 

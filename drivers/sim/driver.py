@@ -55,6 +55,7 @@ class SimDriver(Driver):
         self._queue: asyncio.Queue[Telemetry | None] = asyncio.Queue()
         self._connected = self._closed = False
         self._cached: Telemetry | None = None  # sample() at the latest instant asked
+        self._listener = None  # push_telemetry's callback, once the agent asks for push
 
     # -- lifecycle ---------------------------------------------------------
     async def connect(self, timeout_s: float = 10.0) -> None:
@@ -120,10 +121,23 @@ class SimDriver(Driver):
             return self._battery
         return max(0.0, self._battery - self.opts.battery_drain_per_s * (t_s - self._air_since_s))
 
+    def push_telemetry(self, callback) -> bool:
+        """Samples go straight to ``callback`` from now on (the queue's backlog first)."""
+        while not self._queue.empty():
+            sample = self._queue.get_nowait()
+            if sample is not None:
+                callback(sample)
+        self._listener = callback
+        return True
+
     def _emit(self, t_s: float | None = None) -> None:
         self._cached = None
-        self._queue.put_nowait(self._telemetry_at(clock.now() if t_s is None else t_s))
+        sample = self._telemetry_at(clock.now() if t_s is None else t_s)
         self.world.events += 1
+        if self._listener is not None:
+            self._listener(sample)
+        else:
+            self._queue.put_nowait(sample)
 
     def _tick(self, t0_s: float, k: int) -> None:
         # Periodic samples at t0 + k * period: multiplied, not summed, so they do not drift.

@@ -34,11 +34,14 @@ class Segment:
     def position_at(self, t_s: float) -> Vec3:
         dt = self._dt(t_s)
         # With v0 = a = 0 this returns p0 bit-for-bit, which makes arrivals exact.
-        return Vec3(*(p + v * dt + 0.5 * a * dt * dt for p, v, a in zip(self.p0, self.v0, self.a)))
+        (px, py, pz), (vx, vy, vz), (ax, ay, az) = self.p0, self.v0, self.a
+        h = 0.5 * dt * dt
+        return Vec3(px + vx * dt + ax * h, py + vy * dt + ay * h, pz + vz * dt + az * h)
 
     def velocity_at(self, t_s: float) -> Vec3:
         dt = self._dt(t_s)
-        return Vec3(*(v + a * dt for v, a in zip(self.v0, self.a)))
+        (vx, vy, vz), (ax, ay, az) = self.v0, self.a
+        return Vec3(vx + ax * dt, vy + ay * dt, vz + az * dt)
 
 
 @dataclass(frozen=True, slots=True)
@@ -62,9 +65,12 @@ class Motion:
         return last.t0_s if math.isinf(last.t1_s) else last.t1_s
 
     def _segment(self, t_s: float, left: bool) -> Segment:
-        find = bisect.bisect_left if left else bisect.bisect_right
-        i = find(self.segments, t_s, key=lambda s: s.t0_s) - 1
-        return self.segments[max(i, 0)]
+        # Plans hold a handful of segments: a backwards scan beats bisect with a key.
+        segments = self.segments
+        for seg in reversed(segments):
+            if seg.t0_s < t_s or (not left and seg.t0_s == t_s):
+                return seg
+        return segments[0]
 
     def position_at(self, t_s: float) -> Vec3:
         return self._segment(t_s, left=False).position_at(t_s)

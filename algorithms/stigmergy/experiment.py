@@ -1,0 +1,352 @@
+"""``hail experiment stigmergy``: sweeps of stigmergic data-ferrying runs, compared with the
+analytical predictions and, for a preset, with the paper's Tables I and II.
+
+Run i of a sweep uses seed ``--seed + i``; runs go over processes (``--workers``), each
+returning its summary dict, so a sweep gives the same numbers with any number of workers.
+Bad options exit 2 with one line ``hail: error: ...``; a failed run exits 1 naming its seed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+
+from . import report
+from .analysis import edge_lengths, predict
+from .presets import PRESET_NAMES, SI_UNITS, preset as get_preset
+from .profiles import PROFILES
+from .scenarios import is_convex, scenario_config, square
+
+PROG = "hail experiment stigmergy"
+
+# Values used when neither a preset nor the command line gives one: the setting of Table I.
+BASE = {"ferries": None, "s_min": None, "s_max": None, "decay": None, "side": 6.0, "polygon": None,
+        "duration": 900.0, "runs": 100, "seed": 1, "profile": "ideal", "contact_range": None,
+        "start": "perimeter", "near_m": None}
+REQUIRED = ("ferries", "s_min", "s_max", "decay")  # without a preset
+OPTION_OF = {"ferries": "--ferries", "s_min": "--s-min", "s_max": "--s-max", "decay": "--decay", "side": "--side",
+             "polygon": "--polygon", "duration": "--duration", "runs": "--runs", "seed": "--seed",
+             "profile": "--profile", "contact_range": "--contact-range", "start": "--start", "near_m": "--near-m"}
+
+
+class UsageError(Exception):
+    """Bad options: exit 2."""
+
+
+class RunFailed(Exception):
+    """One run of the sweep failed: exit 1."""
+
+    def __init__(self, index: int, seed: int, detail: str):
+        super().__init__(index, seed, detail)
+        self.index, self.seed, self.detail = index, seed, detail
+
+    def __str__(self) -> str:
+        return f"run {self.index + 1} (seed {self.seed}) failed: {self.detail}"
+
+
+# -- options -----------------------------------------------------------------------------
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, no usage dump
+        raise UsageError(message)
+
+
+def _number(kind, minimum=None, strict=False):
+    def parse(text: str):
+        try:
+            value = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"'{text}' is not a{'n integer' if kind is int else ' number'}")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise argparse.ArgumentTypeError(f"'{text}' is not a finite number")
+        if minimum is not None and (value <= minimum if strict else value < minimum):
+            raise argparse.ArgumentTypeError(f"{text} must be {'>' if strict else '>='} {minimum:g}")
+        return value
+    return parse
+
+
+positive_float = _number(float, 0, strict=True)
+positive_int = _number(int, 1)
+
+
+def parse_polygon(text: str) -> list[tuple[float, float]]:
+    """``"x,y;x,y;..."``: at least three points of a convex polygon, traversed in the given order."""
+    points = []
+    for part in [p for p in text.replace(" ", "").split(";") if p]:
+        xy = part.split(",")
+        try:
+            x, y = (float(c) for c in xy)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"'{part}' is not a point x,y (expected \"x,y;x,y;...\")") from None
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise argparse.ArgumentTypeError(f"'{part}' is not a finite point")
+        points.append((x, y))
+    if len(points) < 3:
+        raise argparse.ArgumentTypeError(f"needs at least 3 points x,y;x,y;x,y (got {len(points)})")
+    check_polygon(points)
+    return points
+
+
+def check_polygon(points) -> None:
+    n = len(points)
+    if any(math.dist(points[i], points[(i + 1) % n]) == 0 for i in range(n)):
+        raise argparse.ArgumentTypeError("has two successive equal points (an edge of length zero)")
+    area2 = sum(points[i][0] * points[(i + 1) % n][1] - points[(i + 1) % n][0] * points[i][1] for i in range(n))
+    if abs(area2) <= 1e-12 * sum(edge_lengths(points)) ** 2:
+        raise argparse.ArgumentTypeError("is degenerate (its points are collinear)")
+    # convex: every turn the same way (scenarios.is_convex), and turning once around (no star polygon)
+    turning = 0.0
+    for i in range(n):
+        (x1, y1), (x2, y2), (x3, y3) = points[i - 1], points[i], points[(i + 1) % n]
+        a = math.atan2(y2 - y1, x2 - x1)
+        b = math.atan2(y3 - y2, x3 - x2)
+        turning += (b - a + math.pi) % (2 * math.pi) - math.pi
+    if not is_convex(points) or abs(abs(turning) - 2 * math.pi) > 1e-6:
+        raise argparse.ArgumentTypeError("is not convex (the users must be the vertices of a convex polygon, "
+                                         "in traversal order)")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = _Parser(prog=PROG, allow_abbrev=False,
+                description="Sweep the stigmergic data-ferrying algorithm over seeds and compare with the "
+                            "analytical predictions and (with --preset) the paper's Tables I and II.")
+    p.add_argument("--preset", choices=PRESET_NAMES,
+                   help="the paper's parameters for one table row; any option given explicitly overrides it")
+    p.add_argument("--ferries", type=positive_int, help="number of ferries N")
+    p.add_argument("--s-min", dest="s_min", type=positive_float, help="minimum speed")
+    p.add_argument("--s-max", dest="s_max", type=positive_float, help="maximum speed")
+    p.add_argument("--decay", type=positive_float, metavar="T", help="pheromone decay time T (steps or seconds)")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--side", type=positive_float, metavar="L", help="users on a square of side L (default 6)")
+    g.add_argument("--polygon", type=parse_polygon, metavar="\"x,y;x,y;...\"",
+                   help="users on a convex polygon, traversed in the given order")
+    p.add_argument("--duration", type=positive_float, help="run length (steps or seconds; default 900)")
+    p.add_argument("--runs", type=positive_int, help="number of runs (default 100)")
+    p.add_argument("--seed", type=_number(int, 0), help="base seed: run i uses seed + i (default 1)")
+    p.add_argument("--workers", type=positive_int,
+                   help=f"parallel processes (default all cores: {os.cpu_count()}); 1 runs in-process")
+    p.add_argument("--profile", choices=list(PROFILES), help="simulator fidelity profile (default ideal)")
+    p.add_argument("--contact-range", dest="contact_range", type=positive_float,
+                   help="radio range of a user (default: co-located contact)")
+    p.add_argument("--start", choices=["perimeter", "near_user"],
+                   help="ferries start uniformly on the route, or near user 1 (default perimeter)")
+    p.add_argument("--near-m", dest="near_m", type=positive_float,
+                   help="with --start near_user: start within this distance before user 1")
+    p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
+    p.add_argument("--plot", metavar="FILE.png",
+                   help="plot the requested speed of every ferry over the first run")
+    return p
+
+
+def resolve(args: argparse.Namespace):
+    """Settings from the base values, the preset, then the explicit options; and what was overridden."""
+    settings = dict(BASE)
+    pre = get_preset(args.preset) if args.preset else None
+    if pre is not None:
+        settings.update(pre.options)
+    explicit = {k: getattr(args, k) for k in BASE if getattr(args, k, None) is not None}
+    overridden = [OPTION_OF[k] for k in explicit if pre is not None and k in pre.options and explicit[k] !=
+                  pre.options[k]]
+    if "polygon" in explicit:
+        settings["side"] = None
+        if pre is not None and "--side" not in overridden:
+            overridden.append("--side")
+    if "side" in explicit:
+        settings["polygon"] = None
+    settings.update(explicit)
+    missing = [OPTION_OF[k] for k in REQUIRED if settings[k] is None]
+    if missing:
+        raise UsageError(f"{', '.join(missing)} {'is' if len(missing) == 1 else 'are'} required (or give --preset: {', '.join(PRESET_NAMES)})")
+    if settings["s_min"] > settings["s_max"]:
+        raise UsageError(f"--s-min ({settings['s_min']:g}) must not exceed --s-max ({settings['s_max']:g})")
+    if settings["near_m"] is not None and settings["start"] != "near_user":
+        raise UsageError("--near-m applies only with --start near_user")
+    if settings["polygon"] is None:
+        settings["polygon"] = square(settings["side"])
+    return settings, pre, overridden
+
+
+def run_kwargs(settings: dict, seed: int) -> dict:
+    """The ``scenario_config`` arguments of one run."""
+    return {"polygon": settings["polygon"], "ferries": settings["ferries"], "s_min": settings["s_min"],
+            "s_max": settings["s_max"], "decay_s": settings["decay"], "duration_s": settings["duration"],
+            "seed": seed, "profile": settings["profile"], "contact_range_m": settings["contact_range"],
+            "start": settings["start"], "near_m": settings["near_m"]}
+
+
+# -- running -----------------------------------------------------------------------------
+
+
+def simulate(kwargs: dict):
+    """One run in this process; the full ``RunResult`` (its recorder holds every recorded variable)."""
+    import hail
+
+    return hail.run(hail.parse_config(scenario_config(**kwargs)))
+
+
+def _failure(result) -> str | None:
+    if result.stopped_by == "error":
+        return result.error or "the run stopped with an error"
+    if "summary_error" in result.algorithm:
+        return f"its summary failed: {result.algorithm['summary_error']}"
+    if not result.algorithm:
+        return "the algorithm produced no summary"
+    return None
+
+
+def run_one(index: int, kwargs: dict) -> tuple[int, dict | None, str | None]:
+    """One run (in a worker process or in-process): ``(index, summary, None)`` or ``(index, None, error)``."""
+    try:
+        result = simulate(kwargs)
+    except Exception as exc:  # a configuration or SDK error: report it with the seed, never a traceback
+        return index, None, f"{type(exc).__name__}: {exc}"
+    problem = _failure(result)
+    return (index, None, problem) if problem else (index, result.algorithm, None)
+
+
+class Progress:
+    """``runs done / total`` on stderr as runs complete, redrawn every ``every`` runs (no clock reads)."""
+
+    def __init__(self, total: int, stream=None):
+        self.total = total
+        self.out = stream if stream is not None else sys.stderr
+        self.enabled = total > 1
+        self.tty = bool(getattr(self.out, "isatty", lambda: False)())
+        self.every = max(1, total // (100 if self.tty else 10))
+        self.done = 0
+
+    def step(self) -> None:
+        self.done += 1
+        if not self.enabled or (self.done % self.every and self.done != self.total):
+            return
+        frac = self.done / self.total
+        text = f"[{'#' * int(frac * 30):<30}] {self.done}/{self.total} runs"
+        self.out.write(("\r" + text + ("\n" if self.done == self.total else "")) if self.tty else text + "\n")
+        self.out.flush()
+
+
+def sweep(settings: dict, workers: int, progress: Progress | None = None) -> list[dict]:
+    """All runs, summaries in seed order. Raises ``RunFailed`` for the first failed run."""
+    runs, seed = settings["runs"], settings["seed"]
+    jobs = [(i, run_kwargs(settings, seed + i)) for i in range(runs)]
+    summaries: list[dict | None] = [None] * runs
+    progress = progress or Progress(runs)
+
+    def take(index, summary, error):
+        if error is not None:
+            raise RunFailed(index, seed + index, error)
+        summaries[index] = summary
+        progress.step()
+
+    workers = min(workers, runs)
+    if workers <= 1:
+        for i, kw in jobs:
+            take(*run_one(i, kw))
+        return summaries
+    pool = ProcessPoolExecutor(max_workers=workers)
+    try:
+        index_of = {pool.submit(run_one, i, kw): i for i, kw in jobs}
+        pending = set(index_of)
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for fut in sorted(done, key=index_of.__getitem__):
+                exc = fut.exception()
+                if exc is not None:  # the worker process itself died (BrokenProcessPool and friends)
+                    i = index_of[fut]
+                    raise RunFailed(i, seed + i, f"{type(exc).__name__}: {exc}")
+                take(*fut.result())
+    except BaseException:
+        pool.shutdown(wait=True, cancel_futures=True)
+        raise
+    pool.shutdown(wait=True)
+    return summaries
+
+
+def make_plot(settings: dict, path: str, units: dict) -> dict:
+    """Run the first seed in-process and plot every ferry's requested speed over time."""
+    from .plot import plot_speeds, speed_series
+
+    kwargs = run_kwargs(settings, settings["seed"])
+    result = simulate(kwargs)
+    problem = _failure(result)
+    if problem:
+        raise RunFailed(0, settings["seed"], problem)
+    series = speed_series(result, list(result.vehicles))
+    n = settings["ferries"]
+    s_star = (result.algorithm.get("predicted") or {}).get("final_speed")
+    title = (f"Requested speed, {n} ferr{'y' if n == 1 else 'ies'}, "
+             f"P = {sum(edge_lengths(settings['polygon'])):g} {units['length']}, seed {settings['seed']}")
+    plot_speeds(path, series, result.run_time_s, units, title, s_star)
+    return {"file": str(path), "seed": settings["seed"]}
+
+
+# -- the command -------------------------------------------------------------------------
+
+
+def _fail(message: str, code: int) -> int:
+    print(f"hail: error: {message}", file=sys.stderr)
+    return code
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    try:
+        args = build_parser().parse_args(argv)
+    except UsageError as exc:
+        return _fail(str(exc), 2)
+    except SystemExit as exc:  # --help
+        return int(exc.code or 0)
+    try:
+        settings, pre, overridden = resolve(args)
+    except UsageError as exc:
+        return _fail(str(exc), 2)
+    except ValueError as exc:
+        return _fail(str(exc), 2)
+    units = pre.units if pre is not None else SI_UNITS
+    workers = args.workers or os.cpu_count() or 1
+
+    plot_info = None
+    try:
+        if args.plot:
+            from .plot import PlotUnavailable, require_matplotlib
+
+            try:
+                require_matplotlib()
+            except PlotUnavailable as exc:
+                return _fail(str(exc), 2)
+            try:
+                plot_info = make_plot(settings, args.plot, units)
+            except OSError as exc:
+                return _fail(f"cannot write the plot {args.plot}: {exc.strerror or exc}", 2)
+        summaries = sweep(settings, workers)
+    except RunFailed as exc:
+        return _fail(str(exc), 1)
+
+    polygon = [list(p) for p in settings["polygon"]]
+    parameters = {
+        "ferries": settings["ferries"], "s_min": settings["s_min"], "s_max": settings["s_max"],
+        "decay": settings["decay"], "side": settings["side"], "polygon": polygon,
+        "perimeter": sum(edge_lengths(settings["polygon"])), "duration": settings["duration"],
+        "runs": settings["runs"], "seed": settings["seed"], "profile": settings["profile"],
+        "contact_range": settings["contact_range"], "start": settings["start"], "near_m": settings["near_m"],
+    }
+    predicted = summaries[0].get("predicted") or predict(settings["polygon"], settings["ferries"], settings["s_min"],
+                                                         settings["s_max"], settings["decay"]).as_dict()
+    rep = report.build(parameters, units, summaries, predicted, pre, overridden)
+    rep["workers"] = min(workers, settings["runs"])
+    rep["plot"] = plot_info
+    if args.json:
+        print(report.to_json(rep))
+    else:
+        print(report.table(rep, pre))
+        if plot_info:
+            print(f"plot: {plot_info['file']} (requested speeds, run 1, seed {plot_info['seed']})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

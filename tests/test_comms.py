@@ -1,0 +1,306 @@
+"""The comms API: link models (disk, log-normal shadowing), the in-process medium (delivery, request and
+reply, association delay, ground-to-ground isolation, errors) and the medium a configuration builds."""
+
+from __future__ import annotations
+
+import asyncio
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+import hail
+from hail import ConfigError, LinkError, clock
+from hail.comms import DiskLink, LogNormalShadowing, Medium, Message, link_model
+from hail.world import medium_of
+
+RNG = np.random.default_rng(0)  # the disk model ignores it
+
+
+# -- DiskLink -------------------------------------------------------------------------------
+
+
+def test_disk_link_measures_horizontal_distance_by_default():
+    ground, above = (0.0, 0.0, 0.0), (3.0, 4.0, 10.0)  # 5 m apart horizontally, sqrt(125) m in 3-D
+    assert DiskLink(5.0).hears(ground, above, RNG)
+    assert DiskLink(5.0).hears(above, ground, RNG)
+    assert not DiskLink(4.99).hears(ground, above, RNG)
+    # Altitude never matters horizontally: straight above at any height is in range.
+    assert DiskLink(0.2).hears(ground, (0.0, 0.0, 100.0), RNG)
+
+
+def test_disk_link_in_three_dimensions_counts_altitude():
+    ground, above = (0.0, 0.0, 0.0), (3.0, 4.0, 10.0)
+    d3 = math.sqrt(125.0)
+    assert not DiskLink(5.0, horizontal=False).hears(ground, above, RNG)
+    assert not DiskLink(d3 - 1e-3, horizontal=False).hears(ground, above, RNG)
+    assert DiskLink(d3 + 1e-3, horizontal=False).hears(ground, above, RNG)
+    assert not DiskLink(0.2, horizontal=False).hears(ground, (0.0, 0.0, 1.0), RNG)
+
+
+def test_disk_link_boundary_is_inclusive_and_sharp():
+    link = DiskLink(0.2)
+    a = (1.0, 1.0, 0.0)
+    assert link.hears(a, (1.2, 1.0, 2.0), RNG)  # exactly at range (to rounding): heard
+    assert link.hears(a, (1.0 + 0.2 * math.cos(0.7), 1.0 + 0.2 * math.sin(0.7), 0.0), RNG)
+    assert not link.hears(a, (1.0 + 0.2 * (1 + 1e-6), 1.0, 0.0), RNG)  # a micrometre beyond: not heard
+    assert not link.hears(a, (1.3, 1.0, 0.0), RNG)
+
+
+# -- LogNormalShadowing ---------------------------------------------------------------------
+
+
+def hear_fraction(link, d: float, draws: int, seed: int) -> float:
+    rng = np.random.default_rng(seed)
+    a, b = (0.0, 0.0, 0.0), (d, 0.0, 5.0)
+    return sum(link.hears(a, b, rng) for _ in range(draws)) / draws
+
+
+def expected_fraction(link: LogNormalShadowing, d: float) -> float:
+    """P(X >= 10 n log10(d / range)), X ~ N(0, sigma): heard when the shadowing beats the path loss."""
+    loss_db = 10 * link.path_loss_exponent * math.log10(d / link.range_m)
+    return 0.5 * math.erfc(loss_db / (link.sigma_db * math.sqrt(2)))
+
+
+def test_lognormal_hears_half_the_time_at_its_range():
+    link = LogNormalShadowing(50.0)
+    f = hear_fraction(link, 50.0, 20000, seed=1)
+    assert f == pytest.approx(0.5, abs=0.015)
+
+
+def test_lognormal_probability_falls_with_distance_as_the_model_says():
+    link = LogNormalShadowing(50.0, path_loss_exponent=3.0, sigma_db=4.0)
+    distances = [10.0, 35.0, 50.0, 65.0, 80.0, 120.0]
+    fractions = [hear_fraction(link, d, 8000, seed=i) for i, d in enumerate(distances)]
+    for d, f in zip(distances, fractions):
+        assert f == pytest.approx(expected_fraction(link, d), abs=0.02), d
+    assert all(a > b for a, b in zip(fractions, fractions[1:])), fractions
+    assert fractions[0] > 0.95 and fractions[-1] < 0.05
+
+
+def test_lognormal_is_reproducible_from_its_seed():
+    link = LogNormalShadowing(50.0)
+    a, b, c = ([link.hears((0, 0, 0), (55.0, 0, 0), rng) for _ in range(200)]
+               for rng in (np.random.default_rng(42), np.random.default_rng(42), np.random.default_rng(43)))
+    assert a == b
+    assert a != c and 0 < sum(a) < 200  # a real coin, not a constant
+
+
+def test_lognormal_without_shadowing_is_a_disk():
+    link = LogNormalShadowing(50.0, sigma_db=0.0)
+    rng = np.random.default_rng(0)
+    assert link.hears((0, 0, 0), (49.9, 0, 30.0), rng)  # horizontal by default
+    assert not link.hears((0, 0, 0), (50.1, 0, 0), rng)
+    assert not LogNormalShadowing(50.0, sigma_db=0.0, horizontal=False).hears((0, 0, 0), (40.0, 0, 40.0), rng)
+
+
+def test_link_model_factory():
+    disk = link_model("disk", 0.2, horizontal=False)
+    assert disk == DiskLink(0.2, False)
+    ln = link_model("lognormal", 50.0, path_loss_exponent=2.5, sigma_db=6.0)
+    assert ln == LogNormalShadowing(50.0, 2.5, 6.0, True)
+    with pytest.raises(ConfigError) as err:
+        link_model("ether", 1.0)
+    assert err.value.path == "world.comms.model"
+
+
+# -- Medium ---------------------------------------------------------------------------------
+
+
+def two_nodes(link=None, **kw):
+    """A ground node at the origin and a ferry whose position the test moves."""
+    medium = Medium(link or DiskLink(1.0), **kw)
+    ferry_at = [(0.5, 0.0, 2.0)]
+    ground = medium.attach("user1", lambda: (0.0, 0.0, 0.0), ground=True)
+    ferry = medium.attach("ferry1", lambda: ferry_at[0])
+    return medium, ground, ferry, ferry_at
+
+
+async def echo(radio, log: list):
+    """A node program that answers every message with a 'pong' carrying the payload."""
+    async for msg in radio:
+        log.append((clock.now(), msg))
+        radio.reply(msg, "pong", {"echo": msg.payload})
+
+
+async def test_send_in_range_delivers_a_message():
+    medium, ground, ferry, _ = two_nodes()
+    await clock.sleep(3.0)
+    msg = ferry.send("user1", "hello", {"k": 1})
+    assert isinstance(msg, Message)
+    assert (msg.sender, msg.receiver, msg.kind, msg.payload, msg.sent_at_s, msg.reply_to) == \
+        ("ferry1", "user1", "hello", {"k": 1}, 3.0, None)
+    got = await clock.wait_for(ground.receive(), 1.0)
+    assert got is msg and clock.now() == 3.0  # no delay configured: delivered at once
+    assert (medium.sent, medium.delivered) == (1, 1)
+
+
+async def test_send_out_of_range_returns_none_and_delivers_nothing():
+    medium, ground, ferry, ferry_at = two_nodes()
+    ferry_at[0] = (1.5, 0.0, 0.0)
+    assert not ferry.can_reach("user1") and not ground.can_reach("ferry1")
+    assert ferry.send("user1", "hello") is None
+    assert ground.send("ferry1", "hello") is None
+    assert ferry.send("nobody", "hello") is None  # an unknown node is out of range too
+    await clock.sleep(5.0)
+    assert ground._inbox.empty() and ferry._inbox.empty()
+    assert (medium.sent, medium.delivered) == (3, 0)
+    ferry_at[0] = (0.0, 0.9, 10.0)  # back in range (horizontally)
+    assert ferry.send("user1", "hello") is not None
+    assert (await clock.wait_for(ground.receive(), 1.0)).kind == "hello"
+
+
+async def test_request_reply_round_trip():
+    medium, ground, ferry, _ = two_nodes()
+    log = []
+    task = asyncio.ensure_future(echo(ground, log))
+    await clock.sleep(2.0)
+    reply = await ferry.request("user1", "ping", [1, 2, 3], timeout_s=5.0)
+    assert reply.kind == "pong" and reply.payload == {"echo": [1, 2, 3]}
+    assert (reply.sender, reply.receiver) == ("user1", "ferry1")
+    (t, req), = log
+    assert reply.reply_to == req.msg_id and req.kind == "ping" and t == 2.0
+    assert clock.now() == 2.0
+    assert ferry._waiting == {} and ferry._inbox.empty()  # the reply went to the waiter, not the inbox
+    # A second request gets its own reply.
+    reply2 = await ferry.request("user1", "ping", "again")
+    assert reply2.payload == {"echo": "again"} and reply2.reply_to != reply.reply_to
+    task.cancel()
+
+
+async def test_association_delay_delays_delivery_exactly_and_not_replies():
+    medium, ground, ferry, _ = two_nodes(association_delay_s=1.5)
+    log = []
+    task = asyncio.ensure_future(echo(ground, log))
+    await clock.sleep(10.0)
+    reply = await ferry.request("user1", "ping", "x", timeout_s=5.0)
+    (t_received, req), = log
+    assert req.sent_at_s == 10.0
+    assert t_received == 11.5  # the request waited the association delay, exactly
+    assert clock.now() == 11.5  # the reply did not: the round trip costs one delay, not two
+    assert reply.sent_at_s == 11.5
+    # A plain message is delayed too, and nothing arrives early.
+    ferry.send("user1", "note")
+    await clock.sleep(1.4999)
+    assert len(log) == 1
+    await clock.sleep(0.0001)
+    await asyncio.sleep(0)
+    assert len(log) == 2 and log[1][0] == pytest.approx(13.0, abs=1e-9) and log[1][1].kind == "note"
+    task.cancel()
+
+
+async def test_a_request_times_out_when_the_delay_exceeds_its_timeout():
+    _, ground, ferry, _ = two_nodes(association_delay_s=3.0)
+    task = asyncio.ensure_future(echo(ground, []))
+    with pytest.raises(LinkError, match="no reply"):
+        await ferry.request("user1", "ping", timeout_s=2.0)
+    assert clock.now() == 2.0
+    task.cancel()
+
+
+async def test_ground_nodes_do_not_hear_each_other():
+    medium = Medium(DiskLink(10.0))
+    a = medium.attach("user1", lambda: (0.0, 0.0, 0.0), ground=True)
+    b = medium.attach("user2", lambda: (0.0, 0.0, 0.0), ground=True)  # even co-located
+    f = medium.attach("ferry1", lambda: (1.0, 0.0, 2.0))
+    assert not medium.link_up("user1", "user2")
+    assert a.send("user2", "hi") is None
+    assert sorted(a.neighbours()) == ["ferry1"] and sorted(f.neighbours()) == ["user1", "user2"]
+    with pytest.raises(LinkError):
+        await a.request("user2", "hi")
+    await clock.sleep(1.0)
+    assert b._inbox.empty()
+    # Vehicles hear each other: only ground-to-ground is cut.
+    g = medium.attach("ferry2", lambda: (2.0, 0.0, 3.0))
+    assert medium.link_up("ferry1", "ferry2")
+    assert g.send("ferry1", "hi") is not None
+
+
+async def test_ground_to_ground_when_configured():
+    medium = Medium(DiskLink(10.0), ground_to_ground=True)
+    a = medium.attach("user1", lambda: (0.0, 0.0, 0.0), ground=True)
+    b = medium.attach("user2", lambda: (5.0, 0.0, 0.0), ground=True)
+    medium.attach("user3", lambda: (50.0, 0.0, 0.0), ground=True)
+    assert a.send("user2", "hi") is not None
+    assert (await clock.wait_for(b.receive(), 1.0)).sender == "user1"
+    assert a.send("user3", "hi") is None  # range still applies
+    assert a.neighbours() == ["user2"]
+
+
+async def test_request_to_an_unreachable_node_raises_at_once():
+    medium, ground, ferry, ferry_at = two_nodes()
+    ferry_at[0] = (3.0, 0.0, 2.0)
+    await clock.sleep(1.0)
+    with pytest.raises(LinkError, match="out of radio range"):
+        await ferry.request("user1", "ping", timeout_s=5.0)
+    assert clock.now() == 1.0  # no waiting for a timeout
+    with pytest.raises(LinkError):
+        await ferry.request("user9", "ping")
+    assert ferry._waiting == {}
+
+
+async def test_request_timeout_raises_link_error_after_exactly_the_timeout():
+    medium, ground, ferry, _ = two_nodes()
+    await clock.sleep(4.0)
+    with pytest.raises(LinkError, match="no reply from user1 within 2.5 s"):
+        await ferry.request("user1", "ping", timeout_s=2.5)  # nobody answers
+    assert clock.now() == 6.5
+    assert ferry._waiting == {}
+    assert (await clock.wait_for(ground.receive(), 0.1)).kind == "ping"  # it was delivered, just not answered
+    # A reply arriving after the timeout is not lost: it lands in the inbox.
+    ground.send("ferry1", "late", reply_to=1)
+    late = await clock.wait_for(ferry.receive(), 0.1)
+    assert late.kind == "late"
+
+
+async def test_duplicate_radio_is_refused():
+    medium = Medium(DiskLink(1.0))
+    medium.attach("a", lambda: (0, 0, 0))
+    with pytest.raises(ValueError):
+        medium.attach("a", lambda: (0, 0, 0))
+
+
+async def test_lognormal_medium_is_seeded():
+    def pattern(seed):
+        medium = Medium(LogNormalShadowing(1.0), np.random.default_rng(seed))
+        medium.attach("g", lambda: (0.0, 0.0, 0.0), ground=True)
+        medium.attach("f", lambda: (1.0, 0.0, 0.0))
+        return [medium.link_up("f", "g") for _ in range(300)]
+
+    assert pattern(5) == pattern(5)
+    assert pattern(5) != pattern(6)
+    assert 0.4 < sum(pattern(5)) / 300 < 0.6
+
+
+# -- the medium a configuration builds ----------------------------------------------------------
+
+
+def test_medium_of_a_configuration():
+    cfg = hail.parse_config({
+        "world": {"comms": {"model": "disk", "range_m": 0.2, "association_delay_s": 1.5}},
+        "defaults": {"driver": "mock"},
+        "vehicles": [{"id": "ferry1", "start": [0, 0, 0]}],
+        "ground_nodes": [{"id": "user1", "position": [0, 0, 0]}, {"id": "user2", "position": [0, 6, 0]}],
+        "algorithm": {"name": "stigmergy", "params": {"s_min": 0.1, "s_max": 0.5, "decay_s": 45}},
+        "run": {"duration_s": 10},
+    })
+    class FakeVehicle:  # what medium_of reads of a vehicle: its id and its live position
+        id = "ferry1"
+        state = SimpleNamespace(position=hail.Vec3(0.0, 5.9, 1.0))
+
+        @property
+        def position(self):
+            return self.state.position
+
+    vehicle = FakeVehicle()
+    medium = medium_of(cfg, [vehicle], np.random.default_rng(0))
+    assert medium.link == DiskLink(0.2, True)
+    assert medium.association_delay_s == 1.5 and not medium.ground_to_ground
+    assert sorted(medium.radios) == ["ferry1", "user1", "user2"]
+    assert medium.radios["user1"].ground and medium.radios["user2"].ground and not medium.radios["ferry1"].ground
+    assert medium.radios["user2"].position() == (0.0, 6.0, 0.0)
+    assert medium.link_up("ferry1", "user2") and not medium.link_up("ferry1", "user1")
+    vehicle.state = SimpleNamespace(position=hail.Vec3(0.1, 0.1, 1.0))  # the radio follows the live state
+    assert medium.link_up("ferry1", "user1") and not medium.link_up("ferry1", "user2")
+    assert not medium.link_up("user1", "user2")
