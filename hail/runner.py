@@ -66,13 +66,15 @@ def uses_virtual_time(cfg: Config) -> bool:
 
 
 def run(config: Config | str | Path, *, log_dir: str | Path | None = None, reporter: Reporter | None = None,
-        console: Any = None) -> RunResult:
-    """Run a configuration to the end on the loop its drivers need. Ctrl-C and SIGTERM stop it cleanly."""
+        console: Any = None, stop_on_signals: bool = True) -> RunResult:
+    """Run a configuration to the end on the loop its drivers need. Ctrl-C and SIGTERM stop it
+    cleanly (``stop_on_signals``; a sweep of many short runs turns it off and handles Ctrl-C itself)."""
     cfg = load_config(config) if isinstance(config, (str, Path)) else config
     virtual = uses_virtual_time(cfg)
     factory = VirtualTimeLoop if virtual else asyncio.new_event_loop
     with asyncio.Runner(loop_factory=factory) as runner:
-        return runner.run(run_async(cfg, log_dir=log_dir, reporter=reporter, console=console))
+        return runner.run(run_async(cfg, log_dir=log_dir, reporter=reporter, console=console,
+                                    stop_on_signals=stop_on_signals))
 
 
 def _install_stop_signals(task: asyncio.Task) -> list[int]:
@@ -88,7 +90,7 @@ def _install_stop_signals(task: asyncio.Task) -> list[int]:
 
 
 async def run_async(cfg: Config, *, log_dir: str | Path | None = None, reporter: Reporter | None = None,
-                    console: Any = None) -> RunResult:
+                    console: Any = None, stop_on_signals: bool = True) -> RunResult:
     loop = asyncio.get_running_loop()
     virtual = bool(getattr(loop, "virtual", False))
     wall0 = time.perf_counter()
@@ -119,7 +121,7 @@ async def run_async(cfg: Config, *, log_dir: str | Path | None = None, reporter:
     result = RunResult("error", "virtual" if virtual else "real", 0.0, 0.0, recorder=recorder,
                        log_dir=str(folder) if folder else None)
     main = asyncio.current_task()
-    signals = _install_stop_signals(main) if main is not None else []
+    signals = _install_stop_signals(main) if main is not None and stop_on_signals else []
     algo_task: asyncio.Task | None = None
     side_tasks: list[asyncio.Task] = []
     try:

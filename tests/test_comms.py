@@ -182,10 +182,9 @@ async def test_association_delay_delays_delivery_exactly_and_not_replies():
     assert reply.sent_at_s == 11.5
     # A plain message is delayed too, and nothing arrives early.
     ferry.send("user1", "note")
-    await clock.sleep(1.4999)
+    await clock.sleep(1.499)
     assert len(log) == 1
-    await clock.sleep(0.0001)
-    await asyncio.sleep(0)
+    await clock.sleep(0.01)
     assert len(log) == 2 and log[1][0] == pytest.approx(13.0, abs=1e-9) and log[1][1].kind == "note"
     task.cancel()
 

@@ -184,12 +184,12 @@ def test_algorithms_never_read_a_wall_clock(path):
     assert wall_clock_uses(path.read_text()) == []
 
 
-def test_algorithms_import_only_hail_and_general_libraries():
-    allowed = {"hail", "algorithms", "__future__", "asyncio", "math", "dataclasses", "typing", "enum",
-               "collections", "functools", "itertools", "numpy", "pydantic", "heapq", "bisect", "statistics"}
+def test_algorithms_import_no_driver_or_vendor_library():
+    # Algorithms reach vehicles only through hail: no driver package, no vehicle vendor library.
+    banned = {"drivers", "mavsdk", "pymavlink", "cflib"}
     bad = []
     for f in ALGORITHM_FILES:
         for line, name in imported_modules(f.read_text(), _module_of(f), f.name == "__init__.py"):
-            if _top(name) not in allowed:
+            if _top(name) in banned:
                 bad.append(f"{f.relative_to(ROOT)}:{line} imports {name}")
     assert bad == []

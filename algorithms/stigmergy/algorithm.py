@@ -28,6 +28,7 @@ class StigmergyParams(BaseModel):
     arrival_tolerance_m: float | None = None  # default: the radio range
     leg_timeout_s: float = Field(default=3600.0, gt=0)
     exchange_timeout_s: float = Field(default=30.0, gt=0)
+    exchange_retry_s: float = Field(default=1.0, gt=0)  # a lost visit is retried (after the association delay)
 
     @model_validator(mode="after")
     def _order(self):

@@ -153,8 +153,6 @@ def resolve(args: argparse.Namespace):
                   pre.options[k]]
     if "polygon" in explicit:
         settings["side"] = None
-        if pre is not None and "--side" not in overridden:
-            overridden.append("--side")
     if "side" in explicit:
         settings["polygon"] = None
     settings.update(explicit)
@@ -185,10 +183,12 @@ def simulate(kwargs: dict):
     """One run in this process; the full ``RunResult`` (its recorder holds every recorded variable)."""
     import hail
 
-    return hail.run(hail.parse_config(scenario_config(**kwargs)))
+    return hail.run(hail.parse_config(scenario_config(**kwargs)), stop_on_signals=False)
 
 
 def _failure(result) -> str | None:
+    if result.stopped_by in ("interrupt", "operator"):  # Ctrl-C reached the run: stop the sweep
+        raise KeyboardInterrupt
     if result.stopped_by == "error":
         return result.error or "the run stopped with an error"
     if "summary_error" in result.algorithm:
@@ -255,6 +255,8 @@ def sweep(settings: dict, workers: int, progress: Progress | None = None) -> lis
             done, pending = wait(pending, return_when=FIRST_COMPLETED)
             for fut in sorted(done, key=index_of.__getitem__):
                 exc = fut.exception()
+                if isinstance(exc, KeyboardInterrupt):  # Ctrl-C reached the workers too
+                    raise KeyboardInterrupt
                 if exc is not None:  # the worker process itself died (BrokenProcessPool and friends)
                     i = index_of[fut]
                     raise RunFailed(i, seed + i, f"{type(exc).__name__}: {exc}")
@@ -279,7 +281,7 @@ def make_plot(settings: dict, path: str, units: dict) -> dict:
     n = settings["ferries"]
     s_star = (result.algorithm.get("predicted") or {}).get("final_speed")
     title = (f"Requested speed, {n} ferr{'y' if n == 1 else 'ies'}, "
-             f"P = {sum(edge_lengths(settings['polygon'])):g} {units['length']}, seed {settings['seed']}")
+             f"P = {sum(edge_lengths(settings['polygon'])):.4g} {units['length']}, seed {settings['seed']}")
     plot_speeds(path, series, result.run_time_s, units, title, s_star)
     return {"file": str(path), "seed": settings["seed"]}
 

@@ -31,7 +31,9 @@ def separations(polygon, positions: list[float]) -> list[float]:
         return []
     perimeter = sum(edge_lengths(polygon))
     s = sorted(p % perimeter for p in positions)
-    return [(s[(i + 1) % len(s)] - s[i]) % perimeter for i in range(len(s))]
+    # The closing gap wraps around the route: the gaps always add up to the perimeter (ferries all at one
+    # point are 0, ..., 0 and P apart, not all 0).
+    return [s[i + 1] - s[i] for i in range(len(s) - 1)] + [s[0] + perimeter - s[-1]]
 
 
 def service_intervals(visits: list[tuple[float, str]]) -> list[tuple[float, float]]:

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import math
 
-from hail import clock
+from hail import LinkError, clock
 
 from . import rules
 from .datastore import DeliveryLog, Store, generated_by
@@ -25,6 +25,7 @@ class UserNode:
         self.log = log
         self.last_visit_s = -math.inf  # the paper's users start with zero pheromone
         self.visits: list[tuple[float, str]] = []
+        self._answered: dict[str, tuple[int, dict]] = {}  # per ferry: its latest visit number, our reply
 
     def pheromone(self, t_s: float) -> float:
         return rules.pheromone(t_s - self.last_visit_s, self.decay_s)
@@ -41,8 +42,11 @@ class UserNode:
     async def run(self, radio) -> None:
         async for msg in radio:
             if msg.kind == VISIT:
-                level, marks = self.visit(clock.now(), msg.sender, msg.payload)
-                radio.reply(msg, VISITED, {"pheromone": level, "marks": marks})
+                last = self._answered.get(msg.sender)
+                if last is None or last[0] != msg.payload["visit"]:  # a retried visit gets the same answer
+                    level, marks = self.visit(clock.now(), msg.sender, msg.payload["marks"])
+                    last = self._answered[msg.sender] = (msg.payload["visit"], {"pheromone": level, "marks": marks})
+                radio.reply(msg, VISITED, last[1])
 
 
 class Ferry:
@@ -68,6 +72,24 @@ class Ferry:
         self.speeds.append((clock.now(), speed_m_s))
         self.recorder.record("requested_speed_m_s", speed_m_s, self.agent.id)
 
+    async def exchange(self, user_id: str):
+        """One visit's request and reply. A lost request or reply (a lossy link, or an arrival at the edge
+        of the range) is retried until ``exchange_timeout_s``; the user answers a retry of the same visit
+        with the reply it already gave, so each visit reads and resets the pheromone once."""
+        p = self.p
+        payload = {"visit": len(self.contacts), "marks": self.store.hwm.copy()}
+        deadline_s = clock.now() + p.exchange_timeout_s
+        attempt_s = p.exchange_retry_s + getattr(self.radio.medium, "association_delay_s", 0.0)
+        while True:
+            started_s = clock.now()
+            try:
+                return await self.radio.request(user_id, VISIT, payload, min(attempt_s, deadline_s - started_s))
+            except LinkError:
+                retry_at_s = started_s + p.exchange_retry_s  # at once after a timeout; later when unheard
+                if max(clock.now(), retry_at_s) >= deadline_s:
+                    raise
+            await clock.sleep_until(retry_at_s)
+
     async def run(self) -> None:
         await self.agent.wait_autonomous()
         altitude_m = self.agent.state.position.z
@@ -77,7 +99,7 @@ class Ferry:
             user_id, (x, y) = self.route[self.next_user]
             cmd = await self.agent.goto((x, y, altitude_m), self.speed_m_s)
             await cmd.arrived(self.tolerance_m, p.leg_timeout_s)
-            reply = await self.radio.request(user_id, VISIT, self.store.hwm.copy(), p.exchange_timeout_s)
+            reply = await self.exchange(user_id)
             level = reply.payload["pheromone"]
             self.store.merge(reply.payload["marks"])
             self.contacts.append((clock.now(), self.next_user, level))

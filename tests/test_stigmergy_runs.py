@@ -1,0 +1,248 @@
+"""Convergence metrics on crafted sequences and on real runs, and the example configuration end to end on
+the simulator and on the mock driver."""
+
+from __future__ import annotations
+
+import json
+from collections import defaultdict
+from pathlib import Path
+from typing import ClassVar
+
+import pytest
+
+import hail
+from algorithms.stigmergy import Stigmergy
+from algorithms.stigmergy.analysis import final_speed, predict
+from algorithms.stigmergy.metrics import service_convergence_time, speed_convergence_time
+from algorithms.stigmergy.scenarios import scenario_config, square
+from hail import cli, registry
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "examples" / "stigmergy.yaml"
+
+
+def visits_with_intervals(intervals, t0=0.0, ferry="f"):
+    """A user's visit list whose successive service intervals are ``intervals``."""
+    out, t = [(t0, ferry)], t0
+    for iv in intervals:
+        t += iv
+        out.append((t, ferry))
+    return out
+
+
+# -- service convergence (the flights' rule) --------------------------------------------------------
+
+
+def test_service_convergence_on_a_converging_sequence():
+    # Intervals 50, 40, 33, 31, 31.5, 30.75: the first three successive ones within 1 s are
+    # 31, 31.5, 30.75, i.e. the window ending with the 6th interval, at t = 216.25.
+    visits = visits_with_intervals([50, 40, 33, 31, 31.5, 30.75, 31, 31])
+    assert service_convergence_time([visits], 1, 1.0) == 216.25
+
+
+def test_service_convergence_never():
+    oscillating = visits_with_intervals([20, 40] * 20)
+    assert service_convergence_time([oscillating], 1, 1.0) is None
+    assert service_convergence_time([visits_with_intervals([30, 30])], 1, 1.0) is None  # too few laps
+    assert service_convergence_time([[]], 1, 1.0) is None
+
+
+def test_service_convergence_tolerance_boundary():
+    at = visits_with_intervals([30.0, 31.0, 30.0])  # range exactly 1 s: converged
+    assert service_convergence_time([at], 1, 1.0) == 91.0
+    beyond = visits_with_intervals([30.0, 31.0 + 1e-9, 30.0])
+    assert service_convergence_time([beyond], 1, 1.0) is None
+
+
+def test_service_convergence_window_counts_laps_of_all_ferries():
+    # With two ferries a lap is two intervals at a user: three laps are six intervals.
+    visits = visits_with_intervals([10, 10, 10, 14, 10, 10, 10, 10, 10, 10])
+    assert service_convergence_time([visits], 1, 1.0) == 30.0  # three intervals: the first three
+    assert service_convergence_time([visits], 2, 1.0) == 104.0  # six: only after the 14 s one
+    assert service_convergence_time([visits], 2, 1.0, laps=2) == 84.0
+
+
+def test_service_convergence_is_the_latest_over_users():
+    early = visits_with_intervals([30, 30, 30, 30])
+    late = visits_with_intervals([50, 30, 30, 30], t0=5.0)
+    assert service_convergence_time([early, late], 1, 1.0) == 145.0
+    assert service_convergence_time([early, visits_with_intervals([10, 50] * 4)], 1, 1.0) is None
+
+
+# -- speed convergence -------------------------------------------------------------------------------
+
+
+def test_speed_convergence_on_a_converging_sequence():
+    speeds = [(0.0, 0.5), (10.0, 0.3), (20.0, 0.401), (30.0, 0.3995), (40.0, 0.4)]
+    assert speed_convergence_time([speeds], 0.002) == 20.0
+    assert speed_convergence_time([speeds], 0.0001) == 40.0  # only the last one is that close
+    assert speed_convergence_time([speeds], 0.2) == 0.0  # within the band all along
+
+
+def test_speed_convergence_leaves_and_reenters_the_band():
+    speeds = [(0.0, 0.4), (10.0, 0.4), (20.0, 0.45), (30.0, 0.4), (40.0, 0.4)]
+    assert speed_convergence_time([speeds], 0.01) == 30.0  # the excursion at 20 restarts the clock
+
+
+def test_speed_convergence_of_an_oscillation_is_only_its_last_sample():
+    # Never settles: the only time after which it stays near its final value is the final sample.
+    speeds = [(10.0 * i, 0.1 if i % 2 else 0.5) for i in range(20)]
+    assert speed_convergence_time([speeds], 0.01) == 190.0
+    assert speed_convergence_time([speeds, []], 0.01) is None  # a ferry without speeds: unknown
+
+
+def test_speed_convergence_tolerance_boundary():
+    speeds = [(0.0, 0.25), (5.0, 0.5)]  # exactly 0.25 from the final value: inside the band
+    assert speed_convergence_time([speeds], 0.25) == 0.0
+    assert speed_convergence_time([[(0.0, 0.25 - 1e-9), (5.0, 0.5)]], 0.25) == 5.0
+
+
+def test_speed_convergence_is_the_latest_over_ferries():
+    a = [(0.0, 0.3), (10.0, 0.38), (20.0, 0.38)]
+    b = [(0.0, 0.5), (15.0, 0.45), (25.0, 0.38), (35.0, 0.38)]
+    assert speed_convergence_time([a, b], 0.005) == 25.0
+    assert speed_convergence_time([a], 0.005) == 10.0
+
+
+# -- convergence on real runs: Table I, two ferries ---------------------------------------------------
+
+SEEDS = list(range(10))
+
+
+@pytest.fixture(scope="module")
+def table1_n2_runs():
+    out = {}
+    for seed in SEEDS:
+        data = scenario_config(polygon=square(6.0), ferries=2, s_min=0.1, s_max=0.5, decay_s=45.0,
+                               duration_s=900.0, seed=seed, contact_range_m=0.2)
+        out[seed] = hail.run(hail.parse_config(data))
+    return out
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_table1_n2_run_converges_to_the_prediction(table1_n2_runs, seed):
+    result = table1_n2_runs[seed]
+    s = result.algorithm
+    assert result.stopped_by == "duration" and result.error is None
+    predicted = final_speed(24.0, 2, 0.1, 0.5, 45.0)
+    assert s["predicted"]["final_speed"] == pytest.approx(predicted)
+    for v in s["final_speeds"]:
+        assert v == pytest.approx(predicted, abs=1e-3)
+    assert s["speed_convergence_time"] is not None and s["speed_convergence_time"] < 600.0
+    assert s["separation"] == pytest.approx(12.0, abs=0.05)
+    assert s["convergence_time"] is not None and s["convergence_time"] < 900.0
+    assert s["service_time"] == pytest.approx(24.0 / 2 / predicted, rel=0.01)
+
+
+@pytest.mark.parametrize("seed", SEEDS[:3])
+def test_speeds_stay_in_the_band_after_the_reported_convergence(table1_n2_runs, seed):
+    result = table1_n2_runs[seed]
+    t_conv = result.algorithm["speed_convergence_time"]
+    band = 0.02 * (0.5 - 0.1)  # the default band
+    outside_before = False
+    for vid in ("ferry1", "ferry2"):
+        series = result.recorder.series("requested_speed_m_s", vid)
+        final = series[-1][1]
+        after = [v for t, v in series if t >= t_conv]
+        assert len(after) >= 10
+        assert all(abs(v - final) <= band for v in after)
+        outside_before |= any(abs(v - final) > band for t, v in series if t < t_conv)
+    # The reported time is when the last ferry settled: someone was outside the band before it.
+    assert outside_before
+
+
+def test_single_ferry_runs_at_s_max():
+    # Table I, N = 1: P / (N T) = 1 > s_max, so the ferry always finds a decayed trail.
+    data = scenario_config(polygon=square(6.0), ferries=1, s_min=0.1, s_max=0.5, decay_s=24.0,
+                           duration_s=900.0, seed=3, contact_range_m=0.2)
+    s = hail.run(hail.parse_config(data)).algorithm
+    assert s["final_speeds"] == [pytest.approx(0.5)]
+    assert s["service_time"] == pytest.approx(48.0, rel=1e-3)
+    assert s["separation"] is None
+    assert s["dissemination_time"] == pytest.approx(60.0, rel=0.1)
+
+
+# -- the example configuration -----------------------------------------------------------------------
+
+
+def test_example_runs_on_the_simulator_and_converges():
+    result = hail.run(EXAMPLE)
+    s = result.algorithm
+    assert result.clock == "virtual" and result.stopped_by == "duration" and result.error is None
+    assert result.run_time_s == pytest.approx(900.0)
+    cfg = hail.load_config(EXAMPLE)
+    polygon = [tuple(n.position[:2]) for n in cfg.ground_nodes]
+    p = cfg.algorithm.params
+    pred = predict(polygon, len(cfg.vehicles), p["s_min"], p["s_max"], p["decay_s"])
+    assert s["predicted"] == pytest.approx(pred.as_dict())
+    assert abs(s["final_speed"] - pred.final_speed) <= 0.005
+    assert s["separation"] == pytest.approx(pred.separation, abs=0.05)
+    assert s["dissemination_time"] == pytest.approx(pred.dissemination_time, rel=0.05)
+    assert s["contacts"] > 50
+    assert set(result.recorder.names) >= {"pheromone", "requested_speed_m_s"}
+    json.dumps(s)  # the summary is plain data (it is printed and logged)
+
+
+def test_example_on_the_mock_driver_completes():
+    cfg = hail.load_config(EXAMPLE, {"defaults.driver": "mock"})
+    assert {cfg.driver_of(v) for v in cfg.vehicles} == {"mock"}
+    result = hail.run(cfg)
+    assert result.clock == "virtual" and result.stopped_by == "duration" and result.error is None
+    assert result.algorithm["contacts"] > 0
+    # The mock's arrivals are rounded to its telemetry: near the prediction, not on it.
+    assert result.algorithm["final_speed"] == pytest.approx(result.algorithm["predicted"]["final_speed"], abs=0.03)
+    assert all(v["in_air"] for v in result.vehicles.values())
+
+
+def test_example_through_the_command_line_on_the_mock(tmp_path, capsys):
+    code = cli.main(["run", str(EXAMPLE), "--driver", "mock", "--duration", "300", "--log-dir", str(tmp_path),
+                     "-q"])
+    assert code == 0
+    out = capsys.readouterr().out
+    assert "stopped by duration" in out and "contacts:" in out and "final_speed:" in out
+    variables = (tmp_path / "variables.jsonl").read_text().splitlines()
+    rows = [json.loads(line) for line in variables]
+    pheromone = [r for r in rows if r["name"] == "pheromone"]
+    assert pheromone and all("user" in r and 0.0 <= r["value"] <= 1.0 for r in pheromone)
+
+
+class KeptStigmergy(Stigmergy):
+    instances: ClassVar[list] = []
+
+    def __init__(self, params):
+        super().__init__(params)
+        KeptStigmergy.instances.append(self)
+
+
+def test_example_with_lognormal_shadowing_on_the_mock_driver():
+    """With fading, a ferry that arrives at the edge of the range (the mock's arrivals are its telemetry
+    samples) loses some requests or replies: the visit is retried, and counted once."""
+    registry.register(registry.ALGORITHMS, "test-runs-kept-stigmergy", KeptStigmergy)
+    KeptStigmergy.instances.clear()
+    cfg = hail.load_config(EXAMPLE, {"defaults.driver": "mock", "world.comms.model": "lognormal",
+                                     "algorithm.name": "test-runs-kept-stigmergy"})
+    result = hail.run(cfg)
+    assert result.stopped_by == "duration", result.error
+    (algo,) = KeptStigmergy.instances
+    decay_s = algo.params.decay_s
+    by_pair = defaultdict(list)  # (user, ferry) -> visit times at the user
+    for u, user in enumerate(algo.users):
+        for j, (t, fid) in enumerate(user.visits):
+            prev = user.visits[j - 1][0] if j else None
+            level = 0.0 if prev is None else max(0.0, 1.0 - (t - prev) / decay_s)
+            by_pair[(u, fid)].append((t, level))
+    retried = 0
+    for f in algo.ferries:
+        contacts = defaultdict(list)
+        for t, u, level in f.contacts:
+            contacts[u].append((t, level))
+        for u, cs in contacts.items():
+            visits = by_pair[(u, f.agent.id)]
+            assert len(visits) in (len(cs), len(cs) + 1)  # + 1: a visit whose reply was still pending at the end
+            for (t_contact, level), (t_visit, expected) in zip(cs, visits):
+                assert level == pytest.approx(expected, abs=1e-9)
+                assert t_contact >= t_visit
+                retried += t_contact > t_visit
+    assert retried > 0, "no exchange was retried: the test did not exercise a lossy link"
+    assert result.algorithm["contacts"] > 50
+    assert result.algorithm["final_speed"] == pytest.approx(result.algorithm["predicted"]["final_speed"], abs=0.03)
