@@ -93,8 +93,32 @@ class Geofence:
         pts = tuple(frame.to_enu((lat, lon, alt))[:2] for lat, lon in polygon_deg)
         return cls(pts, altitude_min_m, altitude_max_m)
 
+    @functools.cached_property
+    def _convex_edges(self) -> tuple | None:
+        """For a convex fence: (x1, y1, dx, dy, tolerance) per edge, oriented so inside is >= 0."""
+        if not self.convex:
+            return None
+        poly, n = self.polygon, len(self.polygon)
+        area2 = sum(poly[i][0] * poly[(i + 1) % n][1] - poly[(i + 1) % n][0] * poly[i][1] for i in range(n))
+        sign = 1.0 if area2 >= 0 else -1.0
+        edges = []
+        for i in range(n):
+            (x1, y1), (x2, y2) = poly[i], poly[(i + 1) % n]
+            dx, dy = (x2 - x1) * sign, (y2 - y1) * sign
+            edges.append((x1, y1, dx, dy, 1e-9 * max(1.0, math.hypot(dx, dy))))
+        return tuple(edges)
+
     def contains(self, p) -> bool:
-        return self.altitude_min_m <= p[2] <= self.altitude_max_m and _point_in_polygon(p[0], p[1], self.polygon)
+        if not self.altitude_min_m <= p[2] <= self.altitude_max_m:
+            return False
+        edges = self._convex_edges
+        if edges is None:
+            return _point_in_polygon(p[0], p[1], self.polygon)
+        x, y = p[0], p[1]
+        for x1, y1, dx, dy, tol in edges:  # inside (or on) every edge's left side
+            if dx * (y - y1) - dy * (x - x1) < -tol:
+                return False
+        return True
 
     def contains_geodetic(self, frame, point) -> bool:
         return self.contains(frame.to_enu(point))

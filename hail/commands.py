@@ -16,8 +16,17 @@ def _to_float(value: Real) -> float:
         return -math.inf if value < 0 else math.inf
 
 
+_PLAIN = (float,)  # exact type; ints (possibly huge) and the rest take the full path below
+_isfinite = math.isfinite
+
+
 def as_vec3(value, name: str, command: str) -> Vec3:
     """A finite 3-vector (x, y, z) from a tuple, list, Vec3 or array; anything else is INVALID."""
+    if type(value) in (Vec3, tuple, list) and len(value) == 3:  # the common case, checked cheaply
+        x, y, z = value
+        if (type(x) in _PLAIN and type(y) in _PLAIN and type(z) in _PLAIN
+                and _isfinite(x) and _isfinite(y) and _isfinite(z)):
+            return Vec3(float(x), float(y), float(z))
     try:
         n = None if isinstance(value, (str, bytes)) else len(value)
     except TypeError:  # no length (a number, None) or an unsized one (a 0-d array)

@@ -63,6 +63,7 @@ class Vehicle:
         self._watchdog: asyncio.TimerHandle | None = None
         self._fence_guard: asyncio.TimerHandle | None = None
         self._samples = False  # does the driver compute exact state on demand?
+        self._state_cache: tuple | None = None  # (telemetry, time, target, autonomy, State)
         self.counts = {"accepted": 0, "rejected": 0}
         self.agent = MobilityAgent(self)
 
@@ -128,7 +129,13 @@ class Vehicle:
 
     @property
     def state(self) -> State:
-        return self._make_state(self._telemetry_now(), clock.now())
+        tel, now_s = self._telemetry_now(), clock.now()
+        c = self._state_cache  # algorithms read state several times per instant
+        if c is not None and c[0] is tel and c[1] == now_s and c[2] is self._target and c[3] == self._autonomy:
+            return c[4]
+        state = self._make_state(tel, now_s)
+        self._state_cache = (tel, now_s, self._target, self._autonomy, state)
+        return state
 
     def states(self):
         """A stream of every state from now on (own queue per subscriber)."""
@@ -163,7 +170,9 @@ class Vehicle:
 
     def _on_telemetry(self, tel: Telemetry) -> None:
         self._tel = tel
-        state = self._make_state(tel, clock.now())
+        now_s = clock.now()
+        state = self._make_state(tel, now_s)
+        self._state_cache = (tel, now_s, self._target, self._autonomy, state)
         self._states.publish(state)
         self._emit("state", {"vehicle": self.id, "state": state})
         if not self._samples:

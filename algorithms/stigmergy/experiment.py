@@ -281,7 +281,7 @@ def make_plot(settings: dict, path: str, units: dict) -> dict:
     n = settings["ferries"]
     s_star = (result.algorithm.get("predicted") or {}).get("final_speed")
     title = (f"Requested speed, {n} ferr{'y' if n == 1 else 'ies'}, "
-             f"P = {sum(edge_lengths(settings['polygon'])):.4g} {units['length']}, seed {settings['seed']}")
+             f"P = {sum(edge_lengths(settings['polygon'])):.6g} {units['length']}, seed {settings['seed']}")
     plot_speeds(path, series, result.run_time_s, units, title, s_star)
     return {"file": str(path), "seed": settings["seed"]}
 

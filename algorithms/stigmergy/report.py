@@ -128,7 +128,7 @@ def _geometry(p: dict, units: dict) -> str:
     if p.get("side") is not None:
         return f"square of side {p['side']:g} {length} (P = {p['perimeter']:g} {length})"
     pts = " ".join(f"({x:g},{y:g})" for x, y in p["polygon"])
-    return f"polygon {pts} (P = {p['perimeter']:.4g} {length})"
+    return f"polygon {pts} (P = {p['perimeter']:.6g} {length})"
 
 
 def header(report: dict) -> list[str]:

@@ -131,8 +131,9 @@ class SimDriver(Driver):
         return True
 
     def _emit(self, t_s: float | None = None) -> None:
-        self._cached = None
-        sample = self._telemetry_at(clock.now() if t_s is None else t_s)
+        now_s = clock.now()
+        sample = self._telemetry_at(now_s if t_s is None else t_s)
+        self._cached = sample if sample.time_s == now_s else None  # it is the state at this instant
         self.world.events += 1
         if self._listener is not None:
             self._listener(sample)
