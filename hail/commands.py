@@ -47,6 +47,8 @@ def as_vec3(value, name: str, command: str) -> Vec3:
 
 
 def as_positive(value, name: str, command: str, allow_zero: bool = False) -> float:
+    if type(value) is float and 0.0 < value < math.inf:  # the common case, checked cheaply
+        return value
     if isinstance(value, bool) or not isinstance(value, Real):
         raise CommandRejected(Reason.INVALID, f"{name} must be a number, not {type(value).__name__}", command)
     v = _to_float(value)

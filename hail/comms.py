@@ -18,6 +18,7 @@ from typing import Any, Callable, Protocol
 
 import numpy as np
 
+from . import clock
 from .errors import ConfigError, LinkError
 from .types import Vec3
 
@@ -115,15 +116,20 @@ class Radio:
         msg = self.send(to, kind, payload)
         if msg is None:
             raise LinkError(f"{self.id}: {to} is out of radio range")
-        fut = asyncio.get_running_loop().create_future()
+        loop = asyncio.get_running_loop()
+        fut = loop.create_future()
         self._waiting[msg.msg_id] = fut
+        expired: list[bool] = []  # set by the reply timer when it fires
+        timer = None if timeout_s is None else _reply_timer(loop, timeout_s, fut, expired)
         try:
-            async with asyncio.timeout(timeout_s):
-                return await fut
-        except TimeoutError:
-            raise LinkError(f"{self.id}: no reply from {to} within {timeout_s:g} s") from None
+            reply = await fut
         finally:
+            if timer is not None and not expired:
+                timer.cancel()
             self._waiting.pop(msg.msg_id, None)
+        if expired:  # even if the reply came in the instant the timer fired
+            raise LinkError(f"{self.id}: no reply from {to} within {timeout_s:g} s")
+        return reply
 
     async def receive(self) -> Message:
         return await self._inbox.get()
@@ -141,6 +147,22 @@ class Radio:
                 fut.set_result(msg)
         else:
             self._inbox.put_nowait(msg)
+
+
+def _reply_timer(loop: asyncio.AbstractEventLoop, timeout_s: float, fut: asyncio.Future, expired: list):
+    """A request's deadline as a timer on its reply future. This sits on every exchange, so not
+    asyncio.timeout, which cancels and uncancels the waiting task; but scheduled exactly as that
+    would be (the same deadline, and call_soon when already due), so runs are unchanged."""
+    when = loop.time() + timeout_s
+    if when <= loop.time():
+        return loop.call_soon(_expire, fut, expired)
+    return loop.call_at(when, _expire, fut, expired)
+
+
+def _expire(fut: asyncio.Future, expired: list) -> None:
+    expired.append(True)
+    if not fut.done():
+        fut.set_result(None)
 
 
 class Medium:
@@ -175,8 +197,6 @@ class Medium:
         return self.link.hears(ra.position(), rb.position(), self.rng)
 
     def transmit(self, sender: Radio, to: str, kind: str, payload: Any, reply_to: int | None) -> Message | None:
-        from . import clock
-
         self.sent += 1
         if not self.link_up(sender.id, to):
             return None

@@ -50,8 +50,10 @@ class RunResult:
     clock: str  # "virtual" or "real"
     run_time_s: float  # on the run's clock
     wall_time_s: float
-    vehicles: dict[str, dict] = field(default_factory=dict)
-    algorithm: dict = field(default_factory=dict)
+    # repr=False: summaries can be large, and asyncio reprs the finished main task (and so this result)
+    # whenever the runner restores its Ctrl-C handler
+    vehicles: dict[str, dict] = field(default_factory=dict, repr=False)
+    algorithm: dict = field(default_factory=dict, repr=False)
     log_dir: str | None = None
     error: str | None = None
     recorder: Recorder | None = field(default=None, repr=False)

@@ -29,8 +29,12 @@ class Store:
     def merge(self, other: np.ndarray) -> np.ndarray:
         """Take everything ``other`` holds; return the old marks (for delivery logging)."""
         old = self.hwm.copy()
-        np.maximum(self.hwm, other, out=self.hwm)
+        self.update(other)
         return old
+
+    def update(self, other: np.ndarray) -> None:
+        """``merge`` without keeping the old marks."""
+        np.maximum(self.hwm, other, out=self.hwm)
 
 
 class DeliveryLog:
@@ -43,8 +47,10 @@ class DeliveryLog:
         self.rows: list[tuple[float, int, int, int]] = []
 
     def note(self, t_s: float, user: int, old: np.ndarray, new: np.ndarray) -> None:
-        for origin in np.flatnonzero(new > old):
-            self.rows.append((t_s, user, int(origin), int(new[origin])))
+        # Stores hold a handful of origins: a plain loop beats numpy's per-call overhead here.
+        for origin, (was, mark) in enumerate(zip(old.tolist(), new.tolist())):
+            if mark > was:
+                self.rows.append((t_s, user, origin, mark))
 
     def arrival_times(self, users: int) -> dict[tuple[int, int], tuple[np.ndarray, np.ndarray]]:
         """Per (user, origin): the times marks rose and the marks reached, both ascending."""

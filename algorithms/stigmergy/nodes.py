@@ -101,7 +101,7 @@ class Ferry:
             await cmd.arrived(self.tolerance_m, p.leg_timeout_s)
             reply = await self.exchange(user_id)
             level = reply.payload["pheromone"]
-            self.store.merge(reply.payload["marks"])
+            self.store.update(reply.payload["marks"])
             self.contacts.append((clock.now(), self.next_user, level))
             self.recorder.record("pheromone", level, self.agent.id, user=user_id)
             self._set_speed(rules.speed_for(level, p.s_min, p.s_max))

@@ -16,7 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from hail import clock
 from hail.driver import Driver, RunContext, VehicleSpec
 from hail.errors import CommandRejected, LinkError, Reason
-from hail.types import Telemetry, Vec3
+from hail.types import ZERO, Telemetry, Vec3
 
 from . import kinematics as kin
 from .world import SimWorld
@@ -104,10 +104,11 @@ class SimDriver(Driver):
         return speed_m_s / a if a else 0.0
 
     def _telemetry_at(self, t_s: float) -> Telemetry:
+        position, velocity = self._motion.state_at(t_s)  # one segment lookup for both
         return Telemetry(
             time_s=t_s,
-            position=self._motion.position_at(t_s),
-            velocity=self._motion.velocity_at(t_s),
+            position=position,
+            velocity=velocity,
             armed=self._armed,
             in_air=self._in_air,
             connected=self._connected,
@@ -117,7 +118,7 @@ class SimDriver(Driver):
         )
 
     def _battery_at(self, t_s: float) -> float:
-        if self._air_since_s is None:
+        if self._air_since_s is None or not self.opts.battery_drain_per_s:  # no drain: max(0, b - 0) is b
             return self._battery
         return max(0.0, self._battery - self.opts.battery_drain_per_s * (t_s - self._air_since_s))
 
@@ -155,11 +156,13 @@ class SimDriver(Driver):
         return loop.call_at(loop.time() + (t_s - clock.now()), callback, *args)
 
     # -- planning ----------------------------------------------------------
-    def _state_now(self) -> tuple[float, Vec3, Vec3]:
+    def _state_now(self, velocity: bool = True) -> tuple[float, Vec3, Vec3]:
+        """Now, the position, and the velocity (zero when ``velocity`` is False: the planner ignores it)."""
         t = clock.now()
         # The left limit: a command issued at the instant of a planned stop keeps the
         # momentum it had (a non-stopping waypoint chain flies through).
-        return t, self._motion.position_at(t), self._motion.velocity_at(t, left=True)
+        p = self._motion.position_at(t)
+        return t, p, (self._motion.velocity_at(t, left=True) if velocity else ZERO)
 
     def _adopt(self, motion: kin.Motion, mode: str, target: Vec3 | None = None,
                on_end: Callable[[float], None] | None = None, after_s: float = 0.0) -> None:
@@ -218,7 +221,7 @@ class SimDriver(Driver):
             raise CommandRejected(Reason.VEHICLE_REJECTED, "not armed", "takeoff")
         if not altitude_m > self._ground_z:
             raise CommandRejected(Reason.VEHICLE_REJECTED, "takeoff altitude not above the ground", "takeoff")
-        t, p, _ = self._state_now()
+        t, p, _ = self._state_now(velocity=False)
         motion = self._plan("takeoff", kin.plan_vertical, t, p, altitude_m, self.opts.climb_rate_m_s)
         if not self._in_air:
             self._in_air, self._air_since_s = True, t
@@ -230,15 +233,16 @@ class SimDriver(Driver):
             self._armed = False
             self._emit()
             return
-        t, p, _ = self._state_now()
+        t, p, _ = self._state_now(velocity=False)
         motion = kin.plan_vertical(t, p, self._ground_z, self.opts.descent_rate_m_s)
         self._adopt(motion, "LAND", on_end=self._touched_down)
 
     async def goto(self, target: Vec3, speed_m_s: float) -> None:
         self._check("goto", in_air=True)
-        target = Vec3(*target)
-        t, p, v = self._state_now()
+        target = target if type(target) is Vec3 else Vec3(*target)
         o = self.opts
+        # Without an acceleration limit the speed jumps to cruise: the current velocity is not needed.
+        t, p, v = self._state_now(velocity=o.max_accel_m_s2 is not None)
         motion = self._plan("goto", kin.plan_goto, t, p, v, target, speed_m_s, o.max_accel_m_s2, o.stop_at_waypoints)
         # The target stays reported after arrival: the vehicle holds there.
         self._adopt(motion, "GOTO", target, on_end=self._reached, after_s=o.dwell_s)

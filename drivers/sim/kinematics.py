@@ -43,6 +43,14 @@ class Segment:
         (vx, vy, vz), (ax, ay, az) = self.v0, self.a
         return Vec3(vx + ax * dt, vy + ay * dt, vz + az * dt)
 
+    def state_at(self, t_s: float) -> tuple[Vec3, Vec3]:
+        """``(position_at(t_s), velocity_at(t_s))``, the same arithmetic done once."""
+        dt = self._dt(t_s)
+        (px, py, pz), (vx, vy, vz), (ax, ay, az) = self.p0, self.v0, self.a
+        h = 0.5 * dt * dt
+        return (Vec3(px + vx * dt + ax * h, py + vy * dt + ay * h, pz + vz * dt + az * h),
+                Vec3(vx + ax * dt, vy + ay * dt, vz + az * dt))
+
 
 @dataclass(frozen=True, slots=True)
 class Motion:
@@ -75,6 +83,13 @@ class Motion:
     def position_at(self, t_s: float) -> Vec3:
         return self._segment(t_s, left=False).position_at(t_s)
 
+    def state_at(self, t_s: float) -> tuple[Vec3, Vec3]:
+        """``(position_at(t_s), velocity_at(t_s))`` with one segment lookup (every driver sample needs both)."""
+        seg = self._segment(t_s, left=False)
+        if t_s >= seg.t1_s:
+            return seg.position_at(t_s), _STILL  # past a finite final segment
+        return seg.state_at(t_s)
+
     def velocity_at(self, t_s: float, left: bool = False) -> Vec3:
         """Velocity at ``t_s``; ``left=True`` gives the limit from before ``t_s``, which
         differs only where the plan changes speed instantly (e.g. an instant stop)."""
@@ -94,14 +109,27 @@ def _still(t0_s: float, p: Vec3) -> Motion:
     return Motion((Segment(t0_s, p, _STILL, _STILL),))
 
 
+def _vec(v) -> Vec3:
+    return v if type(v) is Vec3 else Vec3(*v)  # planners run per command: skip the copy of a Vec3
+
+
 def _along_line(t0_s: float, p0: Vec3, u: Vec3, s0: float, phases, target: Vec3) -> Motion:
     """Consecutive (duration_s, accel_m_s2) phases along unit ``u`` from speed ``s0``, then still at ``target``."""
-    segs, t, p, s = [], t0_s, p0, s0
+    # Plain floats, and a phase's start point is built only when a phase follows (the last
+    # one ends at the exact target); the arithmetic is that of Vec3's + and scale().
+    segs, t, s = [], t0_s, s0
+    ux, uy, uz = u
+    px, py, pz = p0
+    p = p0  # this phase's start point; None until a following phase needs it built
     for dt, acc in phases:
         if dt <= 0:
             continue
-        segs.append(Segment(t, p, u.scale(s), u.scale(acc), t + dt))
-        p, s, t = p + u.scale(s * dt + 0.5 * acc * dt * dt), s + acc * dt, t + dt
+        if p is None:
+            p = Vec3(px, py, pz)
+        segs.append(Segment(t, p, Vec3(ux * s, uy * s, uz * s), Vec3(ux * acc, uy * acc, uz * acc), t + dt))
+        k = s * dt + 0.5 * acc * dt * dt
+        p, px, py, pz = None, px + ux * k, py + uy * k, pz + uz * k
+        s, t = s + acc * dt, t + dt
     segs.append(Segment(t, target, _STILL, _STILL))  # the exact target, not the integrated end
     return Motion(tuple(segs))
 
@@ -125,12 +153,13 @@ def plan_goto(
     ``stop_at_target=False`` it arrives at cruise speed (or as close as the line
     allows) and then holds still at the target.
     """
-    p0, v0, target = Vec3(*p0), Vec3(*v0), Vec3(*target)
+    p0, v0, target = _vec(p0), _vec(v0), _vec(target)
     d = p0.dist(target)
     if d == 0.0:
         return _still(t0_s, target)
     vc = _positive(speed_m_s, "speed_m_s")
-    u = (target - p0).scale(1.0 / d)
+    k = 1.0 / d  # u = (target - p0).scale(1 / d), in plain floats
+    u = Vec3((target.x - p0.x) * k, (target.y - p0.y) * k, (target.z - p0.z) * k)
     if max_accel_m_s2 is None:
         return _along_line(t0_s, p0, u, vc, [(d / vc, 0.0)], target)
     acc = _positive(max_accel_m_s2, "max_accel_m_s2")

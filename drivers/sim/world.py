@@ -54,5 +54,7 @@ class SimWorld:
         return self._motions[vehicle_id].position_at(t_s)
 
     def _notify(self, vehicle_id: str, motion: Motion | None) -> None:
+        if not self._listeners:  # the usual case, on every plan change
+            return
         for callback in list(self._listeners):
             callback(vehicle_id, motion)
