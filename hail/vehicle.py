@@ -170,19 +170,22 @@ class Vehicle:
 
     def _on_telemetry(self, tel: Telemetry) -> None:
         self._tel = tel
-        now_s = clock.now()
-        state = self._make_state(tel, now_s)
-        self._state_cache = (tel, now_s, self._target, self._autonomy, state)
-        self._states.publish(state)
-        self._emit("state", {"vehicle": self.id, "state": state})
+        if self._states.subscribers or self._emit is not _no_events:  # a State only for someone to see
+            now_s = clock.now()
+            state = self._make_state(tel, now_s)
+            self._state_cache = (tel, now_s, self._target, self._autonomy, state)
+            self._states.publish(state)
+            self._emit("state", {"vehicle": self.id, "state": state})
         if not self._samples:
             if self._watchdog is not None:
                 self._watchdog.cancel()
             self._watchdog = asyncio.get_running_loop().call_later(
                 self.max_telemetry_age_s * 1.001, self._check_readiness
             )
-        if self._autonomy and not state.ready:
-            self._close_gate(Reason.LINK_LOST if not state.link_ok else Reason.NOT_READY, state.not_ready_reason)
+        if self._autonomy:
+            reason, detail = readiness(tel, clock.now() - tel.time_s, self.max_telemetry_age_s)
+            if reason is not None:
+                self._close_gate(reason, detail)
 
     def _check_readiness(self) -> None:
         reason, detail = self.readiness()
