@@ -105,6 +105,11 @@ def cmd_experiment(args) -> int:
     return int(main_fn(args.args) or 0)
 
 
+def cmd_emulate(args) -> int:
+    main_fn = registry.load(registry.EMULATORS, args.name, "emulator")
+    return int(main_fn(args.args) or 0)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="hail", description="Run swarm algorithms on simulated and real vehicles.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -129,6 +134,12 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("name", help=f"experiment name ({', '.join(registry.names(registry.EXPERIMENTS)) or 'none'})")
     e.add_argument("args", nargs=argparse.REMAINDER, help="the experiment's own options")
     e.set_defaults(fn=cmd_experiment)
+
+    m = sub.add_parser("emulate", help="run a registered vehicle emulator (e.g. px4); NAME --help for its options",
+                       add_help=False)
+    m.add_argument("name", help=f"emulator name ({', '.join(registry.names(registry.EMULATORS)) or 'none'})")
+    m.add_argument("args", nargs=argparse.REMAINDER, help="the emulator's own options")
+    m.set_defaults(fn=cmd_emulate)
 
     d = sub.add_parser("drivers", help="list installed drivers and what they support")
     d.set_defaults(fn=cmd_drivers)

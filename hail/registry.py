@@ -16,8 +16,9 @@ from .errors import PluginNotFound
 DRIVERS = "hail.drivers"
 ALGORITHMS = "hail.algorithms"
 EXPERIMENTS = "hail.experiments"  # callables main(argv) -> exit code, run by ``hail experiment NAME``
+EMULATORS = "hail.emulators"  # callables main(argv) -> exit code, run by ``hail emulate NAME``
 
-_local: dict[str, dict[str, Any]] = {DRIVERS: {}, ALGORITHMS: {}, EXPERIMENTS: {}}
+_local: dict[str, dict[str, Any]] = {DRIVERS: {}, ALGORITHMS: {}, EXPERIMENTS: {}, EMULATORS: {}}
 _loaded: dict[tuple[str, str], Any] = {}
 
 
@@ -57,7 +58,7 @@ def load(group: str, name: str, path: str = "") -> Any:
     else:
         eps = _entry_points(group)
         if name not in eps:
-            kind = {DRIVERS: "driver", ALGORITHMS: "algorithm", EXPERIMENTS: "experiment"}[group]
+            kind = {DRIVERS: "driver", ALGORITHMS: "algorithm", EXPERIMENTS: "experiment", EMULATORS: "emulator"}[group]
             known = ", ".join(names(group)) or "none"
             raise PluginNotFound(path, f"unknown {kind} '{name}'", name, f"one of: {known}")
         try:

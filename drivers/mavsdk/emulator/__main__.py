@@ -1,0 +1,7 @@
+"""``python -m drivers.mavsdk.emulator``: the same as ``hail emulate px4``."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())
