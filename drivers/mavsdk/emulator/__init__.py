@@ -10,8 +10,9 @@ commands) are injected from the command line.
 Modules, one job each: ``modes`` (PX4 custom modes), ``params`` (the parameter
 table), ``setpoints`` (offboard setpoint decoding), ``vehicle`` (the state
 machine and motion), ``commands`` (COMMAND_LONG / COMMAND_INT handling),
-``telemetry`` (the streams and their rates), ``link`` (UDP with fault
-injection), ``node`` (one vehicle's MAVLink endpoint) and ``cli`` (``main``).
+``telemetry`` (the streams and their rates), ``timers`` (bounded periodic
+timers), ``link`` (UDP with fault injection), ``node`` (one vehicle's MAVLink
+endpoint) and ``cli`` (``main``).
 """
 
 from .cli import main
