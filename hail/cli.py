@@ -100,14 +100,13 @@ def cmd_run(args) -> int:
     return 1 if result.stopped_by == "error" else 0
 
 
-def cmd_experiment(args) -> int:
-    main_fn = registry.load(registry.EXPERIMENTS, args.name, "experiment")
-    return int(main_fn(args.args) or 0)
+def _plugin_command(group: str, key: str):
+    """``hail experiment NAME ...`` / ``hail emulate NAME ...``: hand the rest of the line to the plugin's main."""
 
+    def run(args) -> int:
+        return int(registry.load(group, args.name, key)(args.args) or 0)
 
-def cmd_emulate(args) -> int:
-    main_fn = registry.load(registry.EMULATORS, args.name, "emulator")
-    return int(main_fn(args.args) or 0)
+    return run
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -133,13 +132,13 @@ def build_parser() -> argparse.ArgumentParser:
                        add_help=False)
     e.add_argument("name", help=f"experiment name ({', '.join(registry.names(registry.EXPERIMENTS)) or 'none'})")
     e.add_argument("args", nargs=argparse.REMAINDER, help="the experiment's own options")
-    e.set_defaults(fn=cmd_experiment)
+    e.set_defaults(fn=_plugin_command(registry.EXPERIMENTS, "experiment"))
 
     m = sub.add_parser("emulate", help="run a registered vehicle emulator (e.g. px4); NAME --help for its options",
                        add_help=False)
     m.add_argument("name", help=f"emulator name ({', '.join(registry.names(registry.EMULATORS)) or 'none'})")
     m.add_argument("args", nargs=argparse.REMAINDER, help="the emulator's own options")
-    m.set_defaults(fn=cmd_emulate)
+    m.set_defaults(fn=_plugin_command(registry.EMULATORS, "emulator"))
 
     d = sub.add_parser("drivers", help="list installed drivers and what they support")
     d.set_defaults(fn=cmd_drivers)
