@@ -130,29 +130,22 @@ async def main(quick: bool) -> None:
     vels_vec = [(hail.Vec3(*v[0]),) for v in vels]
     holds = [()] * n
 
+    async def compare(path, name: str) -> None:
+        """goto, set_velocity and hold through ``path`` (agent or operator) against the bare driver."""
+        table_head(name)
+        for label, pa, da in [("goto", gotos, gotos_vec), ("set_velocity", vels, vels_vec), ("hold", holds, holds)]:
+            p, d = await bench_pair(getattr(path, label), getattr(direct, label), pa, da, repeats, drivers)
+            print_row(label, p, d)
+
     print("algorithm path (await vehicle.agent.<cmd>) vs driver (await driver.<cmd>):")
-    table_head("agent")
-    for label, pf, df, pa, da in [
-        ("goto", agent.goto, direct.goto, gotos, gotos_vec),
-        ("set_velocity", agent.set_velocity, direct.set_velocity, vels, vels_vec),
-        ("hold", agent.hold, direct.hold, holds, holds),
-    ]:
-        p, d = await bench_pair(pf, df, pa, da, repeats, drivers)
-        print_row(label, p, d)
+    await compare(agent, "agent")
     assert vehicle.autonomy, "the gate closed during the algorithm-path benchmark"
     print()
 
     print("operator path (await vehicle.<cmd>, no gate; the first call switched Autonomy Mode off) vs driver:")
     await vehicle.hold()  # takes over: Autonomy Mode off, from here on the gate check is a no-op
     await asyncio.sleep(0)
-    table_head("operator")
-    for label, pf, df, pa, da in [
-        ("goto", vehicle.goto, direct.goto, gotos, gotos_vec),
-        ("set_velocity", vehicle.set_velocity, direct.set_velocity, vels, vels_vec),
-        ("hold", vehicle.hold, direct.hold, holds, holds),
-    ]:
-        p, d = await bench_pair(pf, df, pa, da, repeats, drivers)
-        print_row(label, p, d)
+    await compare(vehicle, "operator")
     print()
 
     # Where the time goes: the synchronous pieces of one agent goto, timed on their own.
