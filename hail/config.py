@@ -232,6 +232,12 @@ def parse_config(data: Any, *, check_plugins: bool = True) -> Config:
             named_at = f"{path}.driver" if v.driver or not cfg.defaults.driver else "defaults.driver"
             cls = registry.load_driver(cfg.driver_of(v), named_at)
             try:
+                cls.parse_address(v.address)
+            except ConfigError as exc:
+                err = ConfigError(f"{path}.{exc.path}", str(exc).split(": ", 1)[-1])
+                err.value, err.expected = exc.value, exc.expected
+                raise err from None
+            try:
                 cls.parse_options(cfg.options_of(v))
             except ConfigError as exc:
                 # Name the key where it was written: the vehicle's own options or the defaults.

@@ -131,6 +131,11 @@ class Driver(abc.ABC):
         """Stop and hold the current position."""
 
     @classmethod
+    def parse_address(cls, address: str | None) -> Any:
+        """Check the configured address (``ConfigError`` with path ``address`` if wrong)."""
+        return address
+
+    @classmethod
     def parse_options(cls, options: dict) -> Any:
         """Validate ``options`` with ``cls.Options``; errors name the key."""
         if cls.Options is None:

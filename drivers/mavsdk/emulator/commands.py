@@ -69,9 +69,15 @@ def _int(x: float) -> int | None:
     return int(round(x)) if math.isfinite(x) else None
 
 
+def command_name(command_id: int) -> str:
+    entry = mav.enums["MAV_CMD"].get(command_id)
+    return entry.name.removeprefix("MAV_CMD_") if entry is not None else f"command {command_id}"
+
+
 def handle(cmd: Command, node: Endpoint) -> int:
     """Run ``cmd`` on ``node``'s vehicle; returns the MAV_RESULT to acknowledge."""
     if cmd.command in node.deny:
+        node.vehicle.text(CRITICAL, f"{command_name(cmd.command)} denied")
         return DENIED
     fn = _HANDLERS.get(cmd.command)
     return fn(cmd, node) if fn is not None else UNSUPPORTED

@@ -145,6 +145,7 @@ class VehicleNode:
         if not self._for_us(msg, component=False):
             return
         if mav.MAV_CMD_DO_SET_MODE in self.deny:
+            self.vehicle.text(cmds.CRITICAL, f"{cmds.command_name(mav.MAV_CMD_DO_SET_MODE)} denied")
             result = cmds.DENIED
         else:
             main, sub = (msg.custom_mode >> 16) & 0xFF, (msg.custom_mode >> 24) & 0xFF

@@ -1,0 +1,146 @@
+"""One MAVSDK instance per connection URL, shared by the vehicles of a run that use it.
+
+Several PX4s behind one URL (a telemetry-radio mesh, a multi-vehicle SITL port) are told
+apart by MAVLink system id; each system may be claimed by one vehicle only, so messages
+of one vehicle are never taken for another's.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import re
+from concurrent.futures import ThreadPoolExecutor
+
+from hail.errors import ConfigError, LinkError
+
+SCHEMES = ("udpin", "udpout", "tcpin", "tcpout", "serial")
+_HOST_PORT = re.compile(r"^(\[[0-9a-fA-F:]+\]|[^:/\s]+):(\d{1,5})$")
+_SERIAL = re.compile(r"^(/[^:\s]+)(:(\d+))?$")
+_FORMS = "udpin://HOST:PORT, udpout://HOST:PORT, tcpin://HOST:PORT, tcpout://HOST:PORT or serial:///dev/ttyX:BAUD"
+
+# MAVSDK runs every call in the loop's default executor; a call that never returns keeps its
+# thread, so the pool must be larger than asyncio's default (cpu count + 4).
+EXECUTOR_THREADS = 64
+_EXECUTOR_ATTR = "_hail_mavsdk_executor"
+_log_routed = False
+
+
+def parse_url(address: str | None) -> str:
+    """A MAVSDK connection URL, checked; ``ConfigError`` names the forms accepted."""
+    if not address:
+        raise ConfigError("address", "a MAVSDK driver needs an address", address, _FORMS)
+    scheme, sep, rest = address.partition("://")
+    if not sep or scheme not in SCHEMES:
+        raise ConfigError("address", f"unknown connection '{address}'", address, _FORMS)
+    if scheme == "serial":
+        m = _SERIAL.match(rest)
+        ok = m is not None and (m.group(3) is None or int(m.group(3)) > 0)
+    else:
+        m = _HOST_PORT.match(rest)
+        ok = m is not None and 0 < int(m.group(2)) <= 65535
+    if not ok:
+        raise ConfigError("address", f"malformed connection '{address}'", address, _FORMS)
+    return address
+
+
+def route_mavsdk_log() -> None:
+    """MAVSDK's own log lines into Python logging (logger ``mavsdk``) instead of stdout."""
+    global _log_routed
+    if _log_routed:
+        return
+    from mavsdk.logging import log_subscribe
+
+    logger = logging.getLogger("mavsdk")
+    levels = (logging.DEBUG, logging.INFO, logging.WARNING, logging.ERROR)
+
+    def forward(level, message: str, file: str | None, line: int) -> bool:
+        logger.log(levels[min(int(level), 3)], "%s", message)
+        return True  # handled: MAVSDK prints nothing
+
+    log_subscribe(forward)
+    _log_routed = True
+
+
+def ensure_executor(loop: asyncio.AbstractEventLoop) -> None:
+    if getattr(loop, _EXECUTOR_ATTR, None) is None:
+        pool = ThreadPoolExecutor(max_workers=EXECUTOR_THREADS, thread_name_prefix="hail-mavsdk")
+        loop.set_default_executor(pool)
+        setattr(loop, _EXECUTOR_ATTR, pool)
+
+
+class Connection:
+    """A ``mavsdk.asyncio.Mavsdk`` listening on one URL, and which vehicle owns which system."""
+
+    def __init__(self, url: str):
+        self.url = url
+        self._sdk = None
+        self._opening: asyncio.Task | None = None
+        self._owners: dict[int, str] = {}  # system id -> vehicle id
+
+    async def open(self, timeout_s: float) -> None:
+        if self._opening is None:  # the first vehicle opens it; the others wait for the same task
+            self._opening = asyncio.ensure_future(self._open())
+        opening = self._opening
+        try:
+            await asyncio.wait_for(asyncio.shield(opening), timeout_s)
+        except asyncio.TimeoutError:
+            raise LinkError(f"{self.url}: MAVSDK did not open the connection within {timeout_s:g} s") from None
+        except LinkError:
+            if self._opening is opening:  # a later connect tries afresh
+                self._opening = None
+            raise
+
+    async def _open(self) -> None:
+        from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+
+        ensure_executor(asyncio.get_running_loop())
+        route_mavsdk_log()
+        sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+        try:
+            await sdk.add_any_connection(self.url)
+        except Exception as exc:  # MavsdkConnectionError: port in use, no such device, bad URL
+            sdk.destroy()
+            raise LinkError(f"{self.url}: cannot open: {exc}") from exc
+        self._sdk = sdk
+
+    async def system(self, vehicle_id: str, system_id: int | None, timeout_s: float):
+        """The autopilot with ``system_id`` (any autopilot if None), claimed for ``vehicle_id``."""
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        seen: set[int] = set()
+        while True:
+            for system in await asyncio.wait_for(self._sdk.get_systems(), max(0.1, deadline - loop.time())):
+                sysid = await system.get_system_id()
+                if not await system.has_autopilot():
+                    continue
+                seen.add(sysid)
+                if (system_id is None or sysid == system_id) and self._owners.get(sysid) in (None, vehicle_id):
+                    self._owners[sysid] = vehicle_id
+                    return system, sysid
+            if loop.time() >= deadline:
+                break
+            await asyncio.sleep(0.1)
+        wanted = f"system id {system_id}" if system_id is not None else "an autopilot"
+        if seen:
+            taken = ", ".join(f"{s} ({self._owners[s]})" if s in self._owners else str(s) for s in sorted(seen))
+            raise LinkError(f"{vehicle_id}: {self.url}: no free {wanted} within {timeout_s:g} s "
+                            f"(heard system ids: {taken})")
+        raise LinkError(f"{vehicle_id}: no autopilot heartbeat on {self.url} within {timeout_s:g} s")
+
+    def release(self, system_id: int | None) -> None:
+        self._owners.pop(system_id, None)
+
+    @property
+    def in_use(self) -> bool:
+        return bool(self._owners)
+
+    async def aclose(self) -> None:
+        """Destroy the MAVSDK instance; a later ``open`` starts a new one."""
+        opening, self._opening = self._opening, None
+        if opening is not None and not opening.done():
+            opening.cancel()
+        sdk, self._sdk = self._sdk, None
+        if sdk is not None:
+            sdk.destroy()
+        self._owners.clear()

@@ -1,0 +1,254 @@
+"""MavsdkDriver: a PX4 vehicle through MAVSDK (``mavsdk`` 4.x, ``mavsdk.asyncio``).
+
+Goto and velocity commands fly in offboard mode with the setpoint stream PX4 requires:
+a setpoint is sent before offboard starts, the stream keeps flowing while it runs, and
+hold leaves offboard for PX4's own Hold mode. MAVSDK's ``goto_location`` is not used:
+it sends DO_REPOSITION in a frame current PX4 refuses, and it cannot fly a given speed.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+from typing import AsyncIterator
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from hail import clock
+from hail.driver import Driver, RunContext, VehicleSpec
+from hail.errors import CommandRejected, HailError, LinkError, Reason
+from hail.types import Telemetry, Vec3
+
+from .connection import Connection, parse_url
+from .feed import Feed
+from .local_frame import LocalFrame
+from .results import bounded, translate
+from .setpoints import Reference, SetpointStream
+
+log = logging.getLogger(__name__)
+
+# A refusal's STATUSTEXT may arrive just after its COMMAND_ACK: wait this long for the words.
+WORDS_WAIT_S = 0.3
+# PX4 reports its mode in the 1 Hz heartbeat: an offboard start not seen within this long did not hold.
+OFFBOARD_SEEN_WITHIN_S = 2.5
+OFFBOARD = "OFFBOARD"
+
+
+class MavsdkDriver(Driver):
+    name = "mavsdk"
+    summary = "PX4 through MAVSDK (udpin://, udpout://, tcpin://, tcpout://, serial://)"
+
+    class Options(BaseModel):
+        model_config = ConfigDict(extra="forbid")
+
+        system_id: int | None = Field(None, ge=1, le=255)  # None: the first autopilot heard on the address
+        command_timeout_s: float = Field(5.0, gt=0)  # longest wait for any one MAVSDK call
+        link_timeout_s: float = Field(1.0, gt=0)  # telemetry silence that counts as a lost link
+        setpoint_rate_hz: float = Field(10.0, ge=2.0, le=50.0)  # PX4 needs more than 2 Hz
+        goto_accel_m_s2: float | None = Field(2.0, gt=0)  # ramp of the goto reference (None: none)
+        home_timeout_s: float = Field(3.0, gt=0)  # takeoff waits this long for the home position
+
+    @classmethod
+    def parse_address(cls, address: str | None) -> str:
+        return parse_url(address)
+
+    def __init__(self, spec: VehicleSpec, context: RunContext):
+        super().__init__(spec, context)
+        self.opts = self.parse_options(spec.options)
+        self.url = parse_url(spec.address)
+        self._connection: Connection = context.shared(("mavsdk", self.url), lambda: Connection(self.url))
+        self.local = LocalFrame(context.frame)
+        self.system_id: int | None = None
+        self._system = self._action = self._offboard = self._telemetry = None
+        self._feed: Feed | None = None
+        self._stream: SetpointStream | None = None
+        self._queue: asyncio.Queue[Telemetry | None] = asyncio.Queue()
+        self._inflight: set[asyncio.Future] = set()
+        self._offboard_on = False  # we started offboard and the vehicle has not left it since
+        self._offboard_since_s = 0.0
+        self._offboard_seen = False  # the vehicle has reported OFFBOARD since we started it
+        self._connected = self._closed = False
+
+    # -- lifecycle ---------------------------------------------------------
+    async def connect(self, timeout_s: float = 10.0) -> None:
+        if self._closed:
+            raise LinkError(f"{self.vehicle_id}: driver is closed")
+        if self._connected:
+            return
+        loop = asyncio.get_running_loop()
+        deadline = loop.time() + timeout_s
+        try:
+            await self._connection.open(timeout_s)
+            self._system, self.system_id = await self._connection.system(
+                self.vehicle_id, self.opts.system_id, max(0.1, deadline - loop.time()))
+            from mavsdk.asyncio.plugins.action import ActionAsync
+            from mavsdk.asyncio.plugins.offboard import OffboardAsync
+            from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+            self._telemetry = TelemetryAsync(self._system)
+            self._action, self._offboard = ActionAsync(self._system), OffboardAsync(self._system)
+        except HailError:
+            raise
+        except Exception as exc:  # anything MAVSDK raises while setting up
+            raise translate(exc, "connect") from exc
+        self._feed = Feed(self._telemetry, self.local, self.opts.link_timeout_s, self._queue.put_nowait,
+                          self._on_link, self._on_mode)
+        self._feed.start()
+        self._stream = SetpointStream(self._offboard, self.local, self.opts.setpoint_rate_hz,
+                                      self.opts.command_timeout_s, lambda: self._feed.yaw_ned_deg)
+        self._connected = True
+        # Connected means a position, the local frame and every flag: until then no sample is whole.
+        if not await self._until(lambda: self._feed.complete, deadline - loop.time()):
+            missing = "position" if not self._feed.position.is_finite() else \
+                "local position" if not self.local.known else "armed/in-air/mode/health"
+            await self.close()
+            raise LinkError(f"{self.vehicle_id}: system {self.system_id} on {self.url} sent no {missing} "
+                            f"within {timeout_s:g} s")
+
+    @staticmethod
+    async def _until(predicate, timeout_s: float, poll_s: float = 0.05) -> bool:
+        """Poll ``predicate`` until it holds (True) or ``timeout_s`` passes (False)."""
+        deadline_s = clock.now() + timeout_s
+        while not predicate():
+            if clock.now() >= deadline_s:
+                return False
+            await clock.sleep(poll_s)
+        return True
+
+    async def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        if self._stream is not None:
+            await self._stream.stop()
+        if self._feed is not None:
+            await self._feed.stop()
+        if self._inflight:  # destroying a plugin under a running call would crash MAVSDK
+            await asyncio.wait(self._inflight, timeout=self.opts.command_timeout_s)
+        if not self._inflight:
+            for plugin in (self._offboard, self._action, self._telemetry):
+                if plugin is not None:
+                    plugin.destroy()
+        else:
+            log.warning("%s: %d MAVSDK call(s) still running; plugins left alive", self.vehicle_id,
+                        len(self._inflight))
+        self._offboard = self._action = self._telemetry = self._system = None
+        if self._connected:
+            self._connection.release(self.system_id)
+            if not self._connection.in_use and not self._inflight:
+                await self._connection.aclose()
+        self._connected = False
+        self._queue.put_nowait(None)
+
+    # -- telemetry ---------------------------------------------------------
+    async def telemetry(self) -> AsyncIterator[Telemetry]:
+        while (sample := await self._queue.get()) is not None:
+            yield sample
+        self._queue.put_nowait(None)  # a later iterator ends too
+
+    def _on_link(self, up: bool, detail: str) -> None:
+        log.warning("%s: link %s: %s", self.vehicle_id, "back" if up else "lost", detail)
+        if not up and self._offboard_on:
+            self._drop_offboard()  # PX4 leaves offboard when the setpoints stop reaching it
+
+    def _on_mode(self, mode: str) -> None:
+        if mode == OFFBOARD:
+            self._offboard_seen = True
+        elif self._offboard_on and self._offboard_seen:
+            log.info("%s: the vehicle left offboard for %s", self.vehicle_id, mode)
+            self._drop_offboard()
+
+    def _drop_offboard(self) -> None:
+        self._offboard_on = False
+        self._feed.target = None
+        asyncio.get_running_loop().create_task(self._stream.stop())
+
+    # -- calls -------------------------------------------------------------
+    async def _call(self, command: str, make_call, words: bool = True):
+        """One MAVSDK call, bounded in time, its failure as a ``HailError`` with the vehicle's words."""
+        if not self._connected:
+            raise LinkError(f"{self.vehicle_id}: {command} while not connected")
+        if not self._feed.connected:
+            raise LinkError(f"{self.vehicle_id}: {command}: link lost")
+        t0_s = clock.now()
+        future = asyncio.ensure_future(make_call())
+        self._inflight.add(future)
+        future.add_done_callback(self._inflight.discard)
+        try:
+            return await bounded(asyncio.shield(future), self.opts.command_timeout_s, command)
+        except HailError:
+            raise
+        except Exception as exc:
+            said = ""
+            if words:
+                await clock.sleep(WORDS_WAIT_S)
+                said = self._feed.words_since(t0_s)
+            raise translate(exc, command, said) from exc
+
+    def _state(self) -> tuple[Vec3, Vec3]:
+        return self._feed.position, self._feed.velocity
+
+    async def _leave_offboard(self) -> None:
+        await self._stream.stop()
+        self._feed.target = None
+        self._offboard_on = False
+
+    def _offboard_active(self) -> bool:
+        if self._offboard_on and not self._offboard_seen and self._feed.mode != OFFBOARD \
+                and clock.now() - self._offboard_since_s > OFFBOARD_SEEN_WITHIN_S:
+            self._offboard_on = False  # accepted, yet never flown (it fell back at once)
+        return self._offboard_on
+
+    async def _fly(self, command: str, reference: Reference, target: Vec3 | None) -> None:
+        """Make ``reference`` the setpoint, entering offboard first if the vehicle is not in it."""
+        if not self._feed.in_air:
+            raise CommandRejected(Reason.VEHICLE_REJECTED, "not in air", command)
+        await self._call(f"{command} setpoint", lambda: self._stream.send_now(reference), words=False)
+        if not self._offboard_active():
+            await self._call(command, self._offboard.start)
+            self._offboard_on, self._offboard_seen = True, self._feed.mode == OFFBOARD
+            self._offboard_since_s = clock.now()
+        self._stream.start()
+        self._feed.target = target
+
+    # -- commands ----------------------------------------------------------
+    async def arm(self) -> None:
+        await self._call("arm", self._action.arm)
+
+    async def takeoff(self, altitude_m: float) -> None:
+        if not await self._until(lambda: self._feed.home_amsl_m is not None, self.opts.home_timeout_s):
+            raise CommandRejected(Reason.VEHICLE_REJECTED, "no home position yet", "takeoff")
+        home_amsl_m = self._feed.home_amsl_m
+        relative_m = self.context.frame.origin.alt_m + altitude_m - home_amsl_m
+        if not relative_m > 0:
+            raise CommandRejected(Reason.VEHICLE_REJECTED, f"takeoff altitude {altitude_m:g} m is not above "
+                                  f"home ({home_amsl_m - self.context.frame.origin.alt_m:.2f} m)", "takeoff")
+        await self._leave_offboard()
+        await self._call("takeoff", lambda: self._action.set_takeoff_altitude(relative_m))
+        await self._call("takeoff", self._action.takeoff)
+
+    async def land(self) -> None:
+        await self._leave_offboard()
+        await self._call("land", self._action.land)
+
+    async def goto(self, target: Vec3, speed_m_s: float) -> None:
+        target = Vec3(*target)
+        if not speed_m_s > 0:
+            raise CommandRejected(Reason.INVALID, f"speed must be > 0, got {speed_m_s!r}", "goto")
+        p, v = self._state()
+        reference = Reference.goto(clock.now(), p, v if self._offboard_on else Vec3(), target, speed_m_s,
+                                   self.opts.goto_accel_m_s2)
+        await self._fly("goto", reference, target)
+
+    async def set_velocity(self, velocity: Vec3) -> None:
+        await self._fly("set_velocity", Reference.constant_velocity(Vec3(*velocity)), None)
+
+    async def hold(self) -> None:
+        was_offboard = self._offboard_on
+        await self._leave_offboard()
+        if not self._feed.in_air:
+            return  # on the ground there is nothing to stop
+        if was_offboard:
+            await self._call("hold", self._offboard.stop)  # MAVSDK switches PX4 to Hold
+        else:
+            await self._call("hold", self._action.hold)

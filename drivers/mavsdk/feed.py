@@ -1,0 +1,197 @@
+"""MAVSDK telemetry subscriptions merged into ``hail.Telemetry`` samples, and link-loss detection.
+
+One task per MAVSDK subscription keeps the newest value of each; every global position
+(GLOBAL_POSITION_INT, 20 Hz from PX4 SITL) makes a sample, and so does every change of
+armed, in-air, flight mode or health, so the agent sees those at once. Silence longer than
+``link_timeout_s`` makes a ``connected=False`` sample: the agent's gate reports LINK_LOST.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import math
+from dataclasses import replace
+from typing import Callable
+
+from hail import clock
+from hail.frames import yaw_ned_to_enu_deg
+from hail.types import Geodetic, Telemetry, Vec3
+
+from .local_frame import LocalFrame
+
+NAN3 = Vec3(math.nan, math.nan, math.nan)
+# A global/local pair re-ties the local frame only this slow: the two messages are not of
+# exactly the same instant, and speed times that skew is the error.
+FIX_MAX_SPEED_M_S = 0.3
+STATUS_TEXTS_KEPT = 32
+REQUIRED = {"_armed", "_in_air", "_flight_mode", "_health"}  # heard before the first sample counts
+
+
+class Feed:
+    """The newest telemetry of one vehicle; ``on_sample`` gets each new ``Telemetry``."""
+
+    def __init__(self, telemetry_plugin, local: LocalFrame, link_timeout_s: float,
+                 on_sample: Callable[[Telemetry], None], on_link: Callable[[bool, str], None],
+                 on_mode: Callable[[str], None]):
+        self._t = telemetry_plugin
+        self.local = local
+        self.link_timeout_s = link_timeout_s
+        self._on_sample = on_sample
+        self._on_link = on_link
+        self._on_mode = on_mode
+        self.position: Vec3 = NAN3  # run frame ENU
+        self.velocity = Vec3()
+        self.yaw_ned_deg = 0.0
+        self.armed = self.in_air = False
+        self.mode = ""
+        self.battery: float | None = None
+        self.health_ok = False  # global, local and home position known
+        self.armable = False
+        self.home_amsl_m: float | None = None
+        self.target: Vec3 | None = None  # set by the driver while it flies a goto
+        self.texts: collections.deque[tuple[float, str]] = collections.deque(maxlen=STATUS_TEXTS_KEPT)
+        self.position_time_s = -math.inf  # clock.now() of the newest global position
+        self.heard_s = -math.inf  # clock.now() of the newest message of any kind
+        self.connected = False
+        self._heard_before = False  # the first message is not a link coming back
+        self._global: tuple[float, Geodetic] | None = None
+        self._tasks: list[asyncio.Task] = []
+        self.heard: set[str] = set()  # handlers that have had a message
+        self._watchdog: asyncio.TimerHandle | None = None
+
+    # -- lifecycle -------------------------------------------------------------
+    def start(self) -> None:
+        t = self._t
+        subscriptions = [
+            (t.subscribe_position, self._position), (t.subscribe_position_velocity_ned, self._local_position),
+            (t.subscribe_attitude_euler, self._attitude), (t.subscribe_armed, self._armed),
+            (t.subscribe_in_air, self._in_air), (t.subscribe_flight_mode, self._flight_mode),
+            (t.subscribe_battery, self._battery), (t.subscribe_health, self._health),
+            (t.subscribe_home, self._home), (t.subscribe_status_text, self._status_text),
+        ]
+        loop = asyncio.get_running_loop()
+        self._tasks = [loop.create_task(self._follow(sub, handler), name=f"hail-mavsdk-{sub.__name__}")
+                       for sub, handler in subscriptions]
+        self._arm_watchdog()
+
+    async def stop(self) -> None:
+        if self._watchdog is not None:
+            self._watchdog.cancel()
+            self._watchdog = None
+        for task in self._tasks:
+            task.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)  # each generator unsubscribes
+        self._tasks = []
+
+    async def _follow(self, subscribe, handler) -> None:
+        gen = subscribe()
+        try:
+            async for item in gen:
+                self.heard_s = clock.now()
+                self.heard.add(handler.__name__)
+                if not self.connected:
+                    self._link(True, "telemetry resumed" if self._heard_before else "first telemetry")
+                handler(item)
+        finally:
+            await gen.aclose()
+
+    # -- link watchdog ---------------------------------------------------------
+    def _arm_watchdog(self) -> None:
+        self._watchdog = asyncio.get_running_loop().call_later(self.link_timeout_s / 4, self._check_link)
+
+    def _check_link(self) -> None:
+        silent_s = clock.now() - self.heard_s
+        if self.connected and silent_s > self.link_timeout_s:
+            self._link(False, f"no telemetry for {silent_s:.1f} s (limit {self.link_timeout_s:g} s)")
+        self._arm_watchdog()
+
+    def _link(self, up: bool, detail: str) -> None:
+        if self._heard_before:
+            self._on_link(up, detail)
+        self._heard_before = True
+        self.connected = up
+        self.emit()
+
+    @property
+    def complete(self) -> bool:
+        """A position, the local frame, and the first word of every flag a sample carries."""
+        return self.position.is_finite() and self.local.known and REQUIRED <= self.heard
+
+    # -- samples ---------------------------------------------------------------
+    def sample(self) -> Telemetry:
+        return Telemetry(
+            time_s=self.position_time_s if math.isfinite(self.position_time_s) else clock.now(),
+            position=self.position, velocity=self.velocity, yaw_deg=yaw_ned_to_enu_deg(self.yaw_ned_deg),
+            armed=self.armed, in_air=self.in_air, connected=self.connected,
+            position_known=self.health_ok and self.position.is_finite() and self.local.known,
+            battery_fraction=self.battery, mode=self.mode, target=self.target)
+
+    def emit(self) -> None:
+        self._on_sample(self.sample())
+
+    def disconnected_sample(self) -> Telemetry:
+        return replace(self.sample(), connected=False)
+
+    def _position(self, p) -> None:
+        geo = Geodetic(p.latitude_deg, p.longitude_deg, p.absolute_altitude_m)
+        if not all(math.isfinite(x) for x in geo):
+            return
+        now_s = clock.now()
+        self._global = (now_s, geo)
+        self.position = self.local.run_frame.to_enu(geo)
+        self.position_time_s = now_s
+        self.emit()
+
+    def _local_position(self, pv) -> None:
+        p, v = pv.position, pv.velocity
+        self.velocity = Vec3(v.east_m_s, v.north_m_s, -v.down_m_s)
+        if self._global is None or (self.local.known and self.velocity.norm() > FIX_MAX_SPEED_M_S):
+            return
+        # The local position moved on since the global one was taken: carry it back.
+        dt_s = clock.now() - self._global[0]
+        self.local.fix(self._global[1], (p.north_m - v.north_m_s * dt_s, p.east_m - v.east_m_s * dt_s,
+                                         p.down_m - v.down_m_s * dt_s))
+
+    def _attitude(self, a) -> None:
+        if math.isfinite(a.yaw_deg):
+            self.yaw_ned_deg = a.yaw_deg
+
+    def _armed(self, armed: bool) -> None:
+        if armed != self.armed:
+            self.armed = armed
+            self.emit()
+
+    def _in_air(self, in_air: bool) -> None:
+        if in_air != self.in_air:
+            self.in_air = in_air
+            self.emit()
+
+    def _flight_mode(self, mode) -> None:
+        name = mode.name  # FlightMode is an IntEnum: its name is the mode
+        if name != self.mode:
+            self.mode = name
+            self._on_mode(name)
+            self.emit()
+
+    def _battery(self, b) -> None:
+        pct = b.remaining_percent  # MAVSDK: 0..100
+        self.battery = min(1.0, max(0.0, pct / 100.0)) if math.isfinite(pct) else None
+
+    def _health(self, h) -> None:
+        ok = bool(h.is_global_position_ok and h.is_local_position_ok and h.is_home_position_ok)
+        self.armable = bool(h.is_armable)
+        if ok != self.health_ok:
+            self.health_ok = ok
+            self.emit()
+
+    def _home(self, home) -> None:
+        if math.isfinite(home.absolute_altitude_m):
+            self.home_amsl_m = home.absolute_altitude_m
+
+    def _status_text(self, st) -> None:
+        self.texts.append((clock.now(), st.text))
+
+    def words_since(self, t_s: float) -> str:
+        """The vehicle's STATUSTEXTs since ``t_s``, joined (the reasons PX4 gives for a refusal)."""
+        return "; ".join(text for when, text in self.texts if when >= t_s)
