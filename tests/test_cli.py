@@ -60,7 +60,7 @@ def test_validate_ok(tmp_path):
 
 def test_validate_unknown_driver(tmp_path):
     line = assert_one_line_error(hail("validate", DATA / "unknown_driver.yaml", cwd=tmp_path))
-    assert line == "hail: error: vehicles[1].driver: unknown driver 'simm' (expected one of: mock, sim)"
+    assert line == "hail: error: vehicles[1].driver: unknown driver 'simm' (expected one of: mavsdk, mock, sim)"
 
 
 @pytest.mark.parametrize("mutate, fragment", [
@@ -108,7 +108,7 @@ def test_usage_errors_exit_2(tmp_path):
     proc = hail("run", EXAMPLE, "--duration", "soon", cwd=tmp_path)
     assert proc.returncode == 2 and "invalid float value" in proc.stderr
     line = assert_one_line_error(hail("run", EXAMPLE, "--driver", "simm", cwd=tmp_path))
-    assert line == "hail: error: defaults.driver: unknown driver 'simm' (expected one of: mock, sim)"
+    assert line == "hail: error: defaults.driver: unknown driver 'simm' (expected one of: mavsdk, mock, sim)"
 
 
 # -- drivers ----------------------------------------------------------------------------

@@ -170,7 +170,7 @@ def test_unknown_driver_lists_the_known_ones(base):
     err = error_of(base)
     assert isinstance(err, PluginNotFound)
     assert err.path == "vehicles[1].driver"
-    assert str(err) == "vehicles[1].driver: unknown driver 'simm' (expected one of: mock, sim)"
+    assert str(err) == "vehicles[1].driver: unknown driver 'simm' (expected one of: mavsdk, mock, sim)"
     assert err.value == "simm"
 
 
@@ -312,7 +312,7 @@ def test_directory_instead_of_file(tmp_path):
 
 
 def test_unknown_driver_file():
-    with pytest.raises(ConfigError, match=r"^vehicles\[1\]\.driver: unknown driver 'simm' \(expected one of: mock, sim\)$"):
+    with pytest.raises(ConfigError, match=r"^vehicles\[1\]\.driver: unknown driver 'simm' \(expected one of: mavsdk, mock, sim\)$"):
         load_config(DATA / "unknown_driver.yaml")
 
 

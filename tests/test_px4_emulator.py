@@ -13,11 +13,8 @@ import math
 import os
 import random
 import signal
-import socket
 import subprocess
 import sys
-import tempfile
-import threading
 import time
 from contextlib import contextmanager
 
@@ -35,11 +32,7 @@ from drivers.mavsdk.emulator.setpoints import decode_local_ned  # noqa: E402
 from drivers.mavsdk.emulator.vehicle import (  # noqa: E402
     ACCEPTED, IN_AIR, ON_GROUND, TEMPORARILY_REJECTED, Vehicle)
 from hail.types import Geodetic, Vec3  # noqa: E402
-
-ORIGIN = (47.397742, 8.545594, 488.0)
-# status messages faster than PX4's defaults, so tests see mode changes sooner ('mavlink stream' in PX4 terms)
-FAST = ("--stream", "HEARTBEAT=5", "--stream", "EXTENDED_SYS_STATE=5", "--stream", "SYS_STATUS=5",
-        "--stream", "GPS_RAW_INT=5")
+from px4_harness import FAST, ORIGIN, Emulator, free_port, udp_port_free  # noqa: E402
 NAN = math.nan
 GCS_SYSID, GCS_COMPID = 245, 190
 
@@ -47,20 +40,11 @@ GCS_SYSID, GCS_COMPID = 245, 190
 # -- harness ---------------------------------------------------------------------------------
 
 
-def _udp_port_free(port: int) -> bool:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        try:
-            s.bind(("127.0.0.1", port))
-        except OSError:
-            return False
-    return True
-
-
 def _clients(n: int):
     """n pymavlink ``udpin`` connections on consecutive free loopback ports: (base port, connections)."""
     for _ in range(100):
         base = random.randint(20000, 60000 - n)
-        if not all(_udp_port_free(base + i) for i in range(n)):
+        if not all(udp_port_free(base + i) for i in range(n)):
             continue
         conns = []
         try:
@@ -75,48 +59,6 @@ def _clients(n: int):
     raise RuntimeError("no free UDP ports on 127.0.0.1")
 
 
-class Emulator:
-    """A running ``python -m drivers.mavsdk.emulator`` process; its stdout lines are collected by a thread."""
-
-    def __init__(self, args: list[str], count: int = 1):
-        self.err = tempfile.TemporaryFile(mode="w+")
-        self.proc = subprocess.Popen([sys.executable, "-m", "drivers.mavsdk.emulator", *args], stdout=subprocess.PIPE,
-                                     stderr=self.err, text=True, bufsize=1)
-        self.lines: list[str] = []
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-        deadline = time.monotonic() + 10
-        while sum(line.startswith("px4 sysid") for line in self.lines) < count:
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                self.stop()
-                raise AssertionError(f"emulator did not start: {self.lines} {self.stderr}")
-            time.sleep(0.01)
-
-    def _read(self):
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip("\n"))
-
-    @property
-    def stderr(self) -> str:
-        if self.err.closed:
-            return self._stderr
-        self.err.seek(0)
-        return self.err.read()
-
-    def stop(self, sig=signal.SIGINT) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        self._reader.join(5)
-        self.proc.stdout.close()
-        if not self.err.closed:
-            self._stderr = self.stderr
-            self.err.close()
-        return self.proc.returncode
 
 
 @contextmanager
@@ -265,10 +207,10 @@ def test_ground_station_protocols_ping_timesync_mission_list_and_set_mode():
 
 
 def test_replies_to_whoever_last_sent_and_can_listen_on_a_fixed_port():
-    listen = _free_port()
-    nobody = _free_port()  # the configured peer is not there: the vehicle still answers who talks to it
+    listen = free_port()
+    nobody = free_port()  # the configured peer is not there: the vehicle still answers who talks to it
     while nobody == listen:
-        nobody = _free_port()
+        nobody = free_port()
     emu = Emulator(["--base-port", str(nobody), "--listen-base-port", str(listen)])
     client = mavutil.mavlink_connection(f"udpout:127.0.0.1:{listen}", dialect="common", source_system=GCS_SYSID,
                                         source_component=GCS_COMPID)
@@ -544,12 +486,6 @@ def test_bad_options_exit_2_with_one_line():
 # -- through the real MAVSDK ---------------------------------------------------------------------
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 async def _next(agen, timeout_s: float = 5.0):
     """The next item of a MAVSDK subscription, within a timeout."""
     try:
@@ -577,7 +513,7 @@ async def test_mavsdk_connects_reads_position_arms_takes_off_and_sees_px4_modes(
     from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
     from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
 
-    port = _free_port()
+    port = free_port()
     emu = Emulator(["--base-port", str(port), "--fix-delay", "0.3", "--param", "MPC_TKO_SPEED=1", *FAST])
     sdk = None
     try:

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import logging
-from typing import AsyncIterator
+from typing import AsyncIterator, Callable
 
 from pydantic import BaseModel, ConfigDict, Field
 
@@ -44,7 +44,7 @@ class MavsdkDriver(Driver):
         system_id: int | None = Field(None, ge=1, le=255)  # None: the first autopilot heard on the address
         command_timeout_s: float = Field(5.0, gt=0)  # longest wait for any one MAVSDK call
         link_timeout_s: float = Field(1.0, gt=0)  # telemetry silence that counts as a lost link
-        setpoint_rate_hz: float = Field(10.0, ge=2.0, le=50.0)  # PX4 needs more than 2 Hz
+        setpoint_rate_hz: float = Field(20.0, ge=2.0, le=50.0)  # PX4 needs more than 2 Hz
         goto_accel_m_s2: float | None = Field(2.0, gt=0)  # ramp of the goto reference (None: none)
         home_timeout_s: float = Field(3.0, gt=0)  # takeoff waits this long for the home position
 
@@ -199,15 +199,17 @@ class MavsdkDriver(Driver):
             self._offboard_on = False  # accepted, yet never flown (it fell back at once)
         return self._offboard_on
 
-    async def _fly(self, command: str, reference: Reference, target: Vec3 | None) -> None:
-        """Make ``reference`` the setpoint, entering offboard first if the vehicle is not in it."""
+    async def _fly(self, command: str, plan: Callable[[float], Reference], target: Vec3 | None) -> None:
+        """Fly the reference ``plan(t_s)`` makes, entering offboard first if the vehicle is not in it."""
         if not self._feed.in_air:
             raise CommandRejected(Reason.VEHICLE_REJECTED, "not in air", command)
-        await self._call(f"{command} setpoint", lambda: self._stream.send_now(reference), words=False)
+        await self._call(f"{command} setpoint", lambda: self._stream.send_now(plan(clock.now())), words=False)
         if not self._offboard_active():
             await self._call(command, self._offboard.start)
             self._offboard_on, self._offboard_seen = True, self._feed.mode == OFFBOARD
             self._offboard_since_s = clock.now()
+            # The vehicle follows from now: a reference started before would already be ahead of it.
+            await self._call(f"{command} setpoint", lambda: self._stream.send_now(plan(clock.now())), words=False)
         self._stream.start()
         self._feed.target = target
 
@@ -236,12 +238,13 @@ class MavsdkDriver(Driver):
         if not speed_m_s > 0:
             raise CommandRejected(Reason.INVALID, f"speed must be > 0, got {speed_m_s!r}", "goto")
         p, v = self._state()
-        reference = Reference.goto(clock.now(), p, v if self._offboard_on else Vec3(), target, speed_m_s,
-                                   self.opts.goto_accel_m_s2)
-        await self._fly("goto", reference, target)
+        v = v if self._offboard_active() else Vec3()  # a new offboard start begins from standstill
+        await self._fly("goto", lambda t_s: Reference.goto(t_s, p, v, target, speed_m_s, self.opts.goto_accel_m_s2),
+                        target)
 
     async def set_velocity(self, velocity: Vec3) -> None:
-        await self._fly("set_velocity", Reference.constant_velocity(Vec3(*velocity)), None)
+        velocity = Vec3(*velocity)
+        await self._fly("set_velocity", lambda t_s: Reference.constant_velocity(velocity), None)
 
     async def hold(self) -> None:
         was_offboard = self._offboard_on

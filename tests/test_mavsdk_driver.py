@@ -1,0 +1,263 @@
+"""The MAVSDK driver: the real ``mavsdk`` 4.x library against ``hail emulate px4`` over loopback UDP.
+
+Every end-to-end test starts the emulator as a process (stopped with a signal, it must exit 0),
+lets MAVSDK listen with ``udpin://127.0.0.1:PORT`` as it would for PX4 SITL, and checks on
+leaving that the port is free again (MAVSDK destroyed). Pure pieces (address checking, result
+mapping, the local frame) are tested without a network.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from contextlib import asynccontextmanager
+from pathlib import Path
+
+import pytest
+import yaml
+
+pytest.importorskip("mavsdk")
+pytest.importorskip("pymavlink")
+
+from mavsdk.plugins.action import ActionError, ActionResult  # noqa: E402
+from mavsdk.plugins.offboard import OffboardError, OffboardResult  # noqa: E402
+
+from drivers.mavsdk import MavsdkDriver  # noqa: E402
+from drivers.mavsdk.connection import parse_url  # noqa: E402
+from drivers.mavsdk.local_frame import LocalFrame  # noqa: E402
+from drivers.mavsdk.results import translate  # noqa: E402
+from hail import (CommandRejected, ConfigError, Frame, Geodetic, LinkError, Reason, RunContext, Vec3,  # noqa: E402
+                  Vehicle, VehicleSpec, clock, parse_config, run_async)
+from hail.errors import DriverError  # noqa: E402
+from hail.testing import check_driver  # noqa: E402
+from px4_harness import FAST, ORIGIN, Emulator, free_port_range, udp_port_free  # noqa: E402
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+
+
+@asynccontextmanager
+async def px4(*args: str, count: int = 1, origin=ORIGIN, fix_delay_s: float = 0.2, **options):
+    """``count`` emulated PX4s and, per vehicle, an unconnected MavsdkDriver on its port."""
+    base = free_port_range(count)
+    emu = Emulator(["--base-port", str(base), "--count", str(count), "--fix-delay", str(fix_delay_s),
+                    "--origin=" + ",".join(map(str, origin)), *FAST, *args], count)
+    context = RunContext(frame=Frame(Geodetic(*origin)))
+    drivers = [MavsdkDriver(VehicleSpec(f"px4-{i + 1}", "mavsdk", f"udpin://127.0.0.1:{base + i}",
+                                        options={"system_id": i + 1, **options}), context) for i in range(count)]
+    try:
+        yield drivers, emu
+    finally:
+        for d in drivers:
+            await d.close()
+        await context.close_shared()
+        code = emu.stop()
+        assert code == 0, f"emulator exited {code}: {emu.stderr}"
+        assert all(udp_port_free(base + i) for i in range(count)), "MAVSDK still holds its port"
+
+
+async def _airborne(driver, altitude_m: float = 2.0) -> Vehicle:
+    vehicle = Vehicle(driver)
+    await vehicle.connect(10)
+    await vehicle.arm()
+    await vehicle.takeoff(altitude_m)
+    # takeoff is over when PX4 holds there
+    await vehicle.wait_until(lambda s: s.mode == "HOLD" and abs(s.position.z - altitude_m) < 0.05 and s.ready, 15)
+    return vehicle
+
+
+# -- without a network -------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("url", ["udpin://127.0.0.1:14540", "udpout://[::1]:14550", "tcpout://localhost:5760",
+                                 "serial:///dev/ttyUSB0:57600", "serial:///dev/ttyACM0"])
+def test_connection_urls_mavsdk_takes_are_accepted(url):
+    assert parse_url(url) == url
+
+
+@pytest.mark.parametrize("url", [None, "", "127.0.0.1:14540", "udp://:14540", "udpin://127.0.0.1", "udpin://:x",
+                                 "udpin://127.0.0.1:70000", "serial://ttyUSB0", "http://127.0.0.1:80"])
+def test_bad_connection_urls_are_refused_naming_the_forms(url):
+    with pytest.raises(ConfigError) as err:
+        parse_url(url)
+    assert err.value.path == "address" and "udpin://HOST:PORT" in str(err.value)
+
+
+def test_config_names_the_vehicle_whose_address_is_wrong():
+    data = yaml.safe_load((EXAMPLES / "stigmergy_px4.yaml").read_text())
+    data["vehicles"][1]["address"] = "udp:14541"
+    with pytest.raises(ConfigError) as err:
+        parse_config(data)
+    assert err.value.path == "vehicles[1].address" and "udp:14541" in str(err.value)
+
+
+def test_mavsdk_results_become_reasons_with_the_vehicles_words():
+    denied = translate(ActionError(ActionResult.COMMAND_DENIED, "arm"), "arm", "Arming denied: no GPS")
+    assert isinstance(denied, CommandRejected) and denied.reason is Reason.VEHICLE_REJECTED
+    assert denied.detail == "command denied: Arming denied: no GPS" and denied.command == "arm"
+    no_setpoint = translate(OffboardError(OffboardResult.NO_SETPOINT_SET, "start"), "goto")
+    assert no_setpoint.reason is Reason.VEHICLE_REJECTED and "setpoint" in no_setpoint.detail
+    assert translate(ActionError(ActionResult.UNSUPPORTED, "x"), "land").reason is Reason.UNSUPPORTED
+    assert translate(ActionError(ActionResult.INVALID_ARGUMENT, "x"), "takeoff").reason is Reason.INVALID
+    for result in (ActionResult.TIMEOUT, ActionResult.NO_SYSTEM, ActionResult.CONNECTION_ERROR):
+        assert isinstance(translate(ActionError(result, "x"), "arm"), LinkError)
+    other = translate(RuntimeError("boom"), "hold")
+    assert isinstance(other, DriverError) and "boom" in str(other)
+
+
+def test_local_frame_maps_the_run_frame_to_the_vehicles_own_ned_and_back():
+    run = Frame(Geodetic(*ORIGIN))
+    boot = Vec3(40.0, -25.0, 3.0)  # the vehicle's EKF origin, in the run frame
+    local = LocalFrame(run)
+    here = Vec3(43.0, -21.0, 13.0)  # it is 3 m east, 4 m north and 10 m above its origin
+    local.fix(run.to_geodetic(here), (4.0, 3.0, -10.0))
+    assert local.to_ned(boot) == pytest.approx((0.0, 0.0, 0.0), abs=1e-3)
+    assert local.to_ned(Vec3(0.0, 0.0, 0.0)) == pytest.approx((25.0, -40.0, 3.0), abs=1e-3)
+    back = local.from_ned((1.0, 2.0, -3.0))
+    assert (back.x, back.y, back.z) == pytest.approx((42.0, -24.0, 6.0), abs=1e-3)
+
+
+# -- through the real MAVSDK --------------------------------------------------------------------
+
+
+@pytest.mark.realtime
+async def test_check_driver_passes_against_the_emulator():
+    async with px4() as ((driver,), _):
+        report = await check_driver(driver, raise_on_failure=False, step_timeout_s=20)
+    assert report.ok, report.failed
+    assert "goto honours the commanded speed" in report.passed
+
+
+@pytest.mark.realtime
+async def test_goto_flies_offboard_at_the_commanded_speed_and_hold_exits_to_px4_hold():
+    async with px4("--param", "MPC_XY_CRUISE=5", "--param", "MPC_XY_VEL_MAX=12") as ((driver,), _):
+        vehicle = await _airborne(driver)
+        start = vehicle.state.position
+        target = Vec3(start.x + 6.0, start.y + 3.0, 3.0)
+        t0 = clock.now()
+        await vehicle.goto(target, 1.5)
+        s = await vehicle.wait_until(lambda s: s.mode == "OFFBOARD", 3)
+        assert s.target == target
+        speeds = []
+        sub = vehicle.states()
+        async with clock.timeout(15):
+            async for s in sub:
+                speeds.append(s.velocity.norm())
+                if s.position.dist(target) < 0.1:
+                    break
+        sub.close()
+        took_s = clock.now() - t0
+        # not PX4's 5 m/s cruise nor its 12 m/s limit: the commanded 1.5 m/s (plus the ramp and settling)
+        assert 1.4 < max(speeds) < 1.5 * 1.1
+        assert start.dist(target) / 1.5 < took_s < start.dist(target) / 1.5 + 4.0
+        await vehicle.hold()
+        held = await vehicle.wait_until(lambda s: s.mode == "HOLD", 3)
+        await clock.sleep(1.0)
+        assert vehicle.state.position.dist(held.position) < 0.1 and vehicle.state.mode == "HOLD"
+
+
+@pytest.mark.realtime
+async def test_two_vehicles_keep_their_own_system_ids_and_positions():
+    async with px4("--start", "0,0", "--start", "30,-10", count=2) as (drivers, _):
+        vehicles = [Vehicle(d) for d in drivers]
+        await asyncio.gather(*(v.connect(10) for v in vehicles))
+        assert [d.system_id for d in drivers] == [1, 2]
+        a, b = (v.state.position for v in vehicles)
+        assert a.dist(Vec3(0, 0, 0)) < 0.05 and b.dist(Vec3(30, -10, 0)) < 0.05
+        # only vehicle 2 flies: vehicle 1's telemetry must not move
+        await vehicles[1].arm()
+        await vehicles[1].takeoff(4.0)
+        await vehicles[1].wait_until(lambda s: s.position.z > 3.8, 15)
+        assert vehicles[0].state.position.z < 0.05 and not vehicles[0].state.armed
+        await vehicles[1].land()
+
+
+@pytest.mark.realtime
+async def test_a_system_id_not_on_the_port_is_refused_naming_what_was_heard():
+    async with px4(count=1) as ((driver,), _):
+        wrong = MavsdkDriver(VehicleSpec("px4-x", "mavsdk", driver.url, options={"system_id": 7}), driver.context)
+        with pytest.raises(LinkError) as err:
+            await wrong.connect(2.0)
+        await wrong.close()
+    assert "system id 7" in str(err.value) and "heard system ids: 1" in str(err.value)
+
+
+@pytest.mark.realtime
+async def test_no_vehicle_on_the_port_is_a_clear_link_error():
+    base = free_port_range(1)
+    context = RunContext(frame=Frame(Geodetic(*ORIGIN)))
+    driver = MavsdkDriver(VehicleSpec("px4-1", "mavsdk", f"udpin://127.0.0.1:{base}"), context)
+    try:
+        with pytest.raises(LinkError) as err:
+            await driver.connect(1.0)
+    finally:
+        await driver.close()
+        await context.close_shared()
+    assert "no autopilot heartbeat" in str(err.value) and str(base) in str(err.value)
+    assert udp_port_free(base)
+
+
+@pytest.mark.realtime
+async def test_denied_commands_arrive_as_vehicle_rejected_with_the_vehicles_words():
+    async with px4("--deny", "NAV_TAKEOFF") as ((driver,), _):
+        vehicle = Vehicle(driver)
+        await vehicle.connect(10)
+        await vehicle.arm()
+        with pytest.raises(CommandRejected) as err:
+            await vehicle.takeoff(2.0)
+    assert err.value.reason is Reason.VEHICLE_REJECTED
+    assert err.value.detail == "command denied: NAV_TAKEOFF denied"
+
+
+@pytest.mark.realtime
+async def test_a_dropped_link_is_link_lost_and_the_agent_refuses_algorithm_commands():
+    async with px4("--drop-link-after", "6") as ((driver,), _):
+        vehicle = await _airborne(driver)
+        vehicle.set_autonomy(True)
+        here = vehicle.state.position
+        await vehicle.agent.goto(Vec3(here.x + 0.5, here.y, here.z), 0.5)
+        lost = await vehicle.wait_until(lambda s: not s.link_ok, 10)
+        assert not lost.connected and not vehicle.autonomy
+        with pytest.raises(CommandRejected) as err:
+            await vehicle.agent.goto(Vec3(here.x + 1, here.y, here.z), 0.5)
+        assert err.value.reason in (Reason.LINK_LOST, Reason.NOT_AUTONOMOUS)
+        assert vehicle.readiness()[0] is Reason.LINK_LOST
+        with pytest.raises(CommandRejected) as err:
+            await vehicle.goto(Vec3(here.x + 1, here.y, here.z), 0.5)  # the operator path too
+        assert err.value.reason is Reason.LINK_LOST
+
+
+def _stigmergy_on_px4(base_port: int, duration_s: float) -> dict:
+    """examples/stigmergy.yaml with nothing changed but the driver, the addresses and the run length."""
+    data = yaml.safe_load((EXAMPLES / "stigmergy.yaml").read_text())
+    data["defaults"]["driver"] = "mavsdk"
+    for i, v in enumerate(data["vehicles"]):
+        v["address"] = f"udpin://127.0.0.1:{base_port + i}"
+        v["options"] = {"system_id": i + 1}
+        v.pop("start")  # the emulator boots each vehicle there instead
+    data["run"]["duration_s"] = duration_s
+    data["run"]["progress"] = False
+    return data
+
+
+@pytest.mark.realtime
+@pytest.mark.parametrize("loss", [0.0, 0.2])
+async def test_the_stigmergy_example_runs_unchanged_on_two_emulated_px4s(loss):
+    data = yaml.safe_load((EXAMPLES / "stigmergy.yaml").read_text())
+    o = data["world"]["origin"]
+    starts = [f"{v['start'][0]},{v['start'][1]}" for v in data["vehicles"]]
+    base = free_port_range(2)
+    emu = Emulator(["--base-port", str(base), "--count", "2", "--fix-delay", "0.2", *FAST, "--loss", str(loss),
+                    f"--origin={o['lat_deg']},{o['lon_deg']},{o['alt_m']}",  # '=': a latitude may start with '-'
+                    "--start", starts[0], "--start", starts[1]], 2)
+    try:
+        cfg = parse_config(_stigmergy_on_px4(base, 24.0))
+        result = await run_async(cfg, stop_on_signals=False)
+    finally:
+        assert emu.stop() == 0, emu.stderr
+    assert result.stopped_by == "duration" and result.clock == "real", result.error
+    assert all(udp_port_free(base + i) for i in range(2))
+    summary = result.algorithm
+    assert summary["contacts"] >= 2  # the ferries reached users and exchanged data through the radio
+    assert all(0.1 <= s <= 0.5 for s in summary["final_speeds"])
+    for ferry in ("ferry1", "ferry2"):  # both flew legs the algorithm commanded
+        assert result.vehicles[ferry]["accepted"] >= 2 and result.vehicles[ferry]["rejected"] == 0
+        assert len(result.recorder.series("requested_speed_m_s", ferry)) >= 1
