@@ -9,6 +9,7 @@ mapping, the local frame) are tested without a network.
 from __future__ import annotations
 
 import asyncio
+import time
 from contextlib import asynccontextmanager
 from pathlib import Path
 
@@ -261,3 +262,37 @@ async def test_the_stigmergy_example_runs_unchanged_on_two_emulated_px4s(loss):
     for ferry in ("ferry1", "ferry2"):  # both flew legs the algorithm commanded
         assert result.vehicles[ferry]["accepted"] >= 2 and result.vehicles[ferry]["rejected"] == 0
         assert len(result.recorder.series("requested_speed_m_s", ferry)) >= 1
+
+
+@pytest.mark.realtime
+async def test_forward_relays_the_vehicle_to_a_ground_station_and_its_requests_back():
+    import os
+
+    os.environ.setdefault("MAVLINK20", "1")
+    from pymavlink import mavutil
+    from pymavlink.dialects.v20 import common as mav
+
+    gcs_port = free_port_range(1)
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", dialect="common", source_system=255,
+                                     source_component=190)
+    try:
+        async with px4(forward=f"udpout://127.0.0.1:{gcs_port}") as ((driver,), _):
+            await Vehicle(driver).connect(10)
+
+            def receive(kind: str, timeout_s: float = 3.0, **fields):
+                deadline_s = time.monotonic() + timeout_s  # runs in a thread: pymavlink blocks
+                while time.monotonic() < deadline_s:
+                    m = gcs.recv_match(type=kind, blocking=True, timeout=0.1)
+                    if m is not None and m.get_srcSystem() == 1 and all(getattr(m, k) == v for k, v in fields.items()):
+                        return m
+                return None
+
+            loop = asyncio.get_running_loop()
+            assert await loop.run_in_executor(None, receive, "HEARTBEAT") is not None
+            assert await loop.run_in_executor(None, receive, "GLOBAL_POSITION_INT") is not None
+            # the ground station's own request reaches the vehicle through HAIL's MAVSDK, and the answer comes back
+            gcs.mav.param_request_read_send(1, 1, b"MPC_XY_VEL_MAX", -1)
+            value = await loop.run_in_executor(None, lambda: receive("PARAM_VALUE", param_id="MPC_XY_VEL_MAX"))
+            assert value is not None and value.param_type == mav.MAV_PARAM_TYPE_REAL32
+    finally:
+        gcs.close()

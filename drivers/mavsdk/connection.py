@@ -72,8 +72,9 @@ def ensure_executor(loop: asyncio.AbstractEventLoop) -> None:
 class Connection:
     """A ``mavsdk.asyncio.Mavsdk`` listening on one URL, and which vehicle owns which system."""
 
-    def __init__(self, url: str):
+    def __init__(self, url: str, forward_url: str | None = None):
         self.url = url
+        self.forward_url = forward_url  # a ground station's link: MAVSDK relays both ways
         self._sdk = None
         self._opening: asyncio.Task | None = None
         self._owners: dict[int, str] = {}  # system id -> vehicle id
@@ -93,15 +94,18 @@ class Connection:
 
     async def _open(self) -> None:
         from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+        from mavsdk.asyncio.enums import ForwardingOption
 
         ensure_executor(asyncio.get_running_loop())
         route_mavsdk_log()
         sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-        try:
-            await sdk.add_any_connection(self.url)
-        except Exception as exc:  # MavsdkConnectionError: port in use, no such device, bad URL
-            sdk.destroy()
-            raise LinkError(f"{self.url}: cannot open: {exc}") from exc
+        forwarding = ForwardingOption.ON if self.forward_url else ForwardingOption.OFF
+        for url in filter(None, (self.url, self.forward_url)):
+            try:
+                await sdk.add_any_connection(url, forwarding)
+            except Exception as exc:  # MavsdkConnectionError: port in use, no such device, bad URL
+                sdk.destroy()
+                raise LinkError(f"{url}: cannot open: {exc}") from exc
         self._sdk = sdk
 
     async def system(self, vehicle_id: str, system_id: int | None, timeout_s: float):

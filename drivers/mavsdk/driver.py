@@ -12,11 +12,11 @@ import asyncio
 import logging
 from typing import AsyncIterator, Callable
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from hail import clock
 from hail.driver import Driver, RunContext, VehicleSpec
-from hail.errors import CommandRejected, HailError, LinkError, Reason
+from hail.errors import CommandRejected, ConfigError, HailError, LinkError, Reason
 from hail.types import Telemetry, Vec3
 
 from .connection import Connection, parse_url
@@ -47,6 +47,15 @@ class MavsdkDriver(Driver):
         setpoint_rate_hz: float = Field(20.0, ge=2.0, le=50.0)  # PX4 needs more than 2 Hz
         goto_accel_m_s2: float | None = Field(2.0, gt=0)  # ramp of the goto reference (None: none)
         home_timeout_s: float = Field(3.0, gt=0)  # takeoff waits this long for the home position
+        forward: str | None = None  # a ground station's URL (udpout://127.0.0.1:14550): MAVSDK relays to it
+
+        @field_validator("forward")
+        @classmethod
+        def _forward_url(cls, url):
+            try:
+                return url if url is None else parse_url(url)
+            except ConfigError as exc:
+                raise ValueError(str(exc).split(": ", 1)[-1]) from None
 
     @classmethod
     def parse_address(cls, address: str | None) -> str:
@@ -56,7 +65,11 @@ class MavsdkDriver(Driver):
         super().__init__(spec, context)
         self.opts = self.parse_options(spec.options)
         self.url = parse_url(spec.address)
-        self._connection: Connection = context.shared(("mavsdk", self.url), lambda: Connection(self.url))
+        self._connection: Connection = context.shared(
+            ("mavsdk", self.url), lambda: Connection(self.url, self.opts.forward))
+        if self._connection.forward_url != self.opts.forward:
+            raise ConfigError("options.forward", f"vehicles on {self.url} must forward to the same place",
+                              self.opts.forward, repr(self._connection.forward_url))
         self.local = LocalFrame(context.frame)
         self.system_id: int | None = None
         self._system = self._action = self._offboard = self._telemetry = None
