@@ -34,6 +34,9 @@ def _no_events(kind: str, record: dict) -> None:
     pass
 
 
+CONNECT_GRACE_S = 1.0
+
+
 class Vehicle:
     def __init__(
         self,
@@ -71,7 +74,8 @@ class Vehicle:
     async def connect(self, timeout_s: float = 10.0) -> None:
         t0_s = clock.now()
         try:
-            await clock.wait_for(self.driver.connect(timeout_s), timeout_s)
+            # A driver raises its own, more specific LinkError at timeout_s; this is the backstop.
+            await clock.wait_for(self.driver.connect(timeout_s), timeout_s + CONNECT_GRACE_S)
         except TimeoutError as exc:
             raise LinkError(f"{self.id}: no vehicle answered within {timeout_s:g} s") from exc
         self._samples = self.driver.sample() is not None

@@ -36,14 +36,18 @@ EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 
 @asynccontextmanager
-async def px4(*args: str, count: int = 1, origin=ORIGIN, fix_delay_s: float = 0.2, **options):
-    """``count`` emulated PX4s and, per vehicle, an unconnected MavsdkDriver on its port."""
+async def px4(*args: str, count: int = 1, origin=ORIGIN, fix_delay_s: float = 0.2, shared_port: bool = False,
+              **options):
+    """``count`` emulated PX4s and, per vehicle, an unconnected MavsdkDriver on its port (or all on one)."""
     base = free_port_range(count)
     emu = Emulator(["--base-port", str(base), "--count", str(count), "--fix-delay", str(fix_delay_s),
-                    "--origin=" + ",".join(map(str, origin)), *FAST, *args], count)
+                    "--origin=" + ",".join(map(str, origin)), *FAST, *args, *(["--shared-port"] * shared_port)],
+                   count)
     context = RunContext(frame=Frame(Geodetic(*origin)))
-    drivers = [MavsdkDriver(VehicleSpec(f"px4-{i + 1}", "mavsdk", f"udpin://127.0.0.1:{base + i}",
-                                        options={"system_id": i + 1, **options}), context) for i in range(count)]
+    ports = [base if shared_port else base + i for i in range(count)]
+    drivers = [MavsdkDriver(VehicleSpec(f"px4-{i + 1}", "mavsdk", f"udpin://127.0.0.1:{port}",
+                                        options={"system_id": i + 1, **options}), context)
+               for i, port in enumerate(ports)]
     try:
         yield drivers, emu
     finally:
@@ -156,8 +160,9 @@ async def test_goto_flies_offboard_at_the_commanded_speed_and_hold_exits_to_px4_
 
 
 @pytest.mark.realtime
-async def test_two_vehicles_keep_their_own_system_ids_and_positions():
-    async with px4("--start", "0,0", "--start", "30,-10", count=2) as (drivers, _):
+@pytest.mark.parametrize("shared_port", [False, True], ids=["own-ports", "one-port"])
+async def test_two_vehicles_keep_their_own_system_ids_and_positions(shared_port):
+    async with px4("--start", "0,0", "--start", "30,-10", count=2, shared_port=shared_port) as (drivers, _):
         vehicles = [Vehicle(d) for d in drivers]
         await asyncio.gather(*(v.connect(10) for v in vehicles))
         assert [d.system_id for d in drivers] == [1, 2]

@@ -128,9 +128,9 @@ class Connection:
         wanted = f"system id {system_id}" if system_id is not None else "an autopilot"
         if seen:
             taken = ", ".join(f"{s} ({self._owners[s]})" if s in self._owners else str(s) for s in sorted(seen))
-            raise LinkError(f"{vehicle_id}: {self.url}: no free {wanted} within {timeout_s:g} s "
+            raise LinkError(f"{vehicle_id}: {self.url}: no free {wanted} within {timeout_s:.1f} s "
                             f"(heard system ids: {taken})")
-        raise LinkError(f"{vehicle_id}: no autopilot heartbeat on {self.url} within {timeout_s:g} s")
+        raise LinkError(f"{vehicle_id}: no autopilot heartbeat on {self.url} within {timeout_s:.1f} s")
 
     def release(self, system_id: int | None) -> None:
         self._owners.pop(system_id, None)

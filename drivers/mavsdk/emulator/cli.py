@@ -88,6 +88,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "sent to it.")
     p.add_argument("--count", type=int, default=1, help="number of vehicles (default 1)")
     p.add_argument("--base-port", type=int, default=14540, help="UDP port vehicle 0 sends to (default 14540)")
+    p.add_argument("--shared-port", action="store_true",
+                   help="every vehicle sends to BASE_PORT (one ground link for all, as vehicles on one "
+                        "telemetry-radio network or behind one MAVLink router)")
     p.add_argument("--listen-base-port", type=int, default=0,
                    help="bind vehicle i to 127.0.0.1:PORT+i (default: any free port)")
     p.add_argument("--origin", default=DEFAULT_ORIGIN, help=f"LAT,LON,ALT_AMSL the layout is about "
@@ -154,7 +157,8 @@ def configs(args) -> list[NodeConfig]:
         else:
             start = Vec3(i * args.spacing, 0.0, 0.0)
         out.append(NodeConfig(
-            sysid=i + 1, origin=layout.to_geodetic(start), remote_port=args.base_port + i,
+            sysid=i + 1, origin=layout.to_geodetic(start),
+            remote_port=args.base_port if args.shared_port else args.base_port + i,
             local_port=args.listen_base_port + i if args.listen_base_port else 0, position_hz=args.rate_hz,
             fix_delay_s=args.fix_delay, battery_drain_per_s=args.battery_drain, params=params, faults=faults,
             deny=deny, seed=args.seed, rates_hz=rates))
