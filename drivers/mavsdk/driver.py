@@ -174,15 +174,23 @@ class MavsdkDriver(Driver):
     def _drop_offboard(self) -> None:
         self._offboard_on = False
         self._feed.target = None
-        asyncio.get_running_loop().create_task(self._stream.stop())
+        self._stream.cancel()
+
+    def stopping_time_s(self, speed_m_s: float) -> float:
+        # PX4 brakes at MPC_ACC_HOR, which the goto ramp must not exceed: braking at the ramp is the safe side.
+        a = self.opts.goto_accel_m_s2
+        return speed_m_s / a if a else 0.0
 
     # -- calls -------------------------------------------------------------
-    async def _call(self, command: str, make_call, words: bool = True):
-        """One MAVSDK call, bounded in time, its failure as a ``HailError`` with the vehicle's words."""
+    def _check_link(self, command: str) -> None:
         if not self._connected:
             raise LinkError(f"{self.vehicle_id}: {command} while not connected")
         if not self._feed.connected:
             raise LinkError(f"{self.vehicle_id}: {command}: link lost")
+
+    async def _call(self, command: str, make_call, words: bool = True):
+        """One MAVSDK call, bounded in time, its failure as a ``HailError`` with the vehicle's words."""
+        self._check_link(command)
         t0_s = clock.now()
         future = asyncio.ensure_future(make_call())
         self._inflight.add(future)
@@ -198,9 +206,6 @@ class MavsdkDriver(Driver):
                 said = self._feed.words_since(t0_s)
             raise translate(exc, command, said) from exc
 
-    def _state(self) -> tuple[Vec3, Vec3]:
-        return self._feed.position, self._feed.velocity
-
     async def _leave_offboard(self) -> None:
         await self._stream.stop()
         self._feed.target = None
@@ -214,6 +219,7 @@ class MavsdkDriver(Driver):
 
     async def _fly(self, command: str, plan: Callable[[float], Reference], target: Vec3 | None) -> None:
         """Fly the reference ``plan(t_s)`` makes, entering offboard first if the vehicle is not in it."""
+        self._check_link(command)
         if not self._feed.in_air:
             raise CommandRejected(Reason.VEHICLE_REJECTED, "not in air", command)
         await self._call(f"{command} setpoint", lambda: self._stream.send_now(plan(clock.now())), words=False)
@@ -231,6 +237,7 @@ class MavsdkDriver(Driver):
         await self._call("arm", self._action.arm)
 
     async def takeoff(self, altitude_m: float) -> None:
+        self._check_link("takeoff")
         if not await self._until(lambda: self._feed.home_amsl_m is not None, self.opts.home_timeout_s):
             raise CommandRejected(Reason.VEHICLE_REJECTED, "no home position yet", "takeoff")
         home_amsl_m = self._feed.home_amsl_m
@@ -243,6 +250,7 @@ class MavsdkDriver(Driver):
         await self._call("takeoff", self._action.takeoff)
 
     async def land(self) -> None:
+        self._check_link("land")
         await self._leave_offboard()
         await self._call("land", self._action.land)
 
@@ -250,7 +258,8 @@ class MavsdkDriver(Driver):
         target = Vec3(*target)
         if not speed_m_s > 0:
             raise CommandRejected(Reason.INVALID, f"speed must be > 0, got {speed_m_s!r}", "goto")
-        p, v = self._state()
+        self._check_link("goto")
+        p, v = self._feed.position, self._feed.velocity
         v = v if self._offboard_active() else Vec3()  # a new offboard start begins from standstill
         await self._fly("goto", lambda t_s: Reference.goto(t_s, p, v, target, speed_m_s, self.opts.goto_accel_m_s2),
                         target)
@@ -260,6 +269,7 @@ class MavsdkDriver(Driver):
         await self._fly("set_velocity", lambda t_s: Reference.constant_velocity(velocity), None)
 
     async def hold(self) -> None:
+        self._check_link("hold")
         was_offboard = self._offboard_on
         await self._leave_offboard()
         if not self._feed.in_air:

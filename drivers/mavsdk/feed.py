@@ -25,7 +25,7 @@ NAN3 = Vec3(math.nan, math.nan, math.nan)
 # exactly the same instant, and speed times that skew is the error.
 FIX_MAX_SPEED_M_S = 0.3
 STATUS_TEXTS_KEPT = 32
-REQUIRED = {"_armed", "_in_air", "_flight_mode", "_health"}  # heard before the first sample counts
+REQUIRED = {"armed", "in_air", "flight_mode", "health"}  # heard before the first sample counts
 
 
 class Feed:
@@ -57,22 +57,20 @@ class Feed:
         self._heard_before = False  # the first message is not a link coming back
         self._global: tuple[float, Geodetic] | None = None
         self._tasks: list[asyncio.Task] = []
-        self.heard: set[str] = set()  # handlers that have had a message
+        self.heard: set[str] = set()  # subscriptions that have had an item
         self._watchdog: asyncio.TimerHandle | None = None
 
     # -- lifecycle -------------------------------------------------------------
     def start(self) -> None:
-        t = self._t
-        subscriptions = [
-            (t.subscribe_position, self._position), (t.subscribe_position_velocity_ned, self._local_position),
-            (t.subscribe_attitude_euler, self._attitude), (t.subscribe_armed, self._armed),
-            (t.subscribe_in_air, self._in_air), (t.subscribe_flight_mode, self._flight_mode),
-            (t.subscribe_battery, self._battery), (t.subscribe_health, self._health),
-            (t.subscribe_home, self._home), (t.subscribe_status_text, self._status_text),
-        ]
+        handlers = {  # MAVSDK telemetry subscription name -> what to do with each item
+            "position": self._position, "position_velocity_ned": self._local_position,
+            "attitude_euler": self._attitude, "armed": self._armed, "in_air": self._in_air,
+            "flight_mode": self._flight_mode, "battery": self._battery, "health": self._health,
+            "home": self._home, "status_text": self._status_text,
+        }
         loop = asyncio.get_running_loop()
-        self._tasks = [loop.create_task(self._follow(sub, handler), name=f"hail-mavsdk-{sub.__name__}")
-                       for sub, handler in subscriptions]
+        self._tasks = [loop.create_task(self._follow(name, getattr(self._t, f"subscribe_{name}"), handler),
+                                        name=f"hail-mavsdk-{name}") for name, handler in handlers.items()]
         self._arm_watchdog()
 
     async def stop(self) -> None:
@@ -84,12 +82,12 @@ class Feed:
         await asyncio.gather(*self._tasks, return_exceptions=True)  # each generator unsubscribes
         self._tasks = []
 
-    async def _follow(self, subscribe, handler) -> None:
+    async def _follow(self, name: str, subscribe, handler) -> None:
         gen = subscribe()
         try:
             async for item in gen:
                 self.heard_s = clock.now()
-                self.heard.add(handler.__name__)
+                self.heard.add(name)
                 if not self.connected:
                     self._link(True, "telemetry resumed" if self._heard_before else "first telemetry")
                 handler(item)

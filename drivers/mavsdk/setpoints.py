@@ -74,10 +74,16 @@ class SetpointStream:
         if not self.running:
             self._task = asyncio.get_running_loop().create_task(self._run(), name="hail-mavsdk-setpoints")
 
-    async def stop(self) -> None:
+    def cancel(self) -> asyncio.Task | None:
+        """Stop sending from now on; returns the cancelled task (await it to know it has ended)."""
         task, self._task = self._task, None
         if task is not None:
             task.cancel()
+        return task
+
+    async def stop(self) -> None:
+        task = self.cancel()
+        if task is not None:
             await asyncio.gather(task, return_exceptions=True)
 
     async def _run(self) -> None:
