@@ -47,7 +47,6 @@ class Feed:
         self.mode = ""
         self.battery: float | None = None
         self.health_ok = False  # global, local and home position known
-        self.armable = False
         self.home_amsl_m: float | None = None
         self.target: Vec3 | None = None  # set by the driver while it flies a goto
         self.texts: collections.deque[tuple[float, str]] = collections.deque(maxlen=STATUS_TEXTS_KEPT)
@@ -178,7 +177,6 @@ class Feed:
 
     def _health(self, h) -> None:
         ok = bool(h.is_global_position_ok and h.is_local_position_ok and h.is_home_position_ok)
-        self.armable = bool(h.is_armable)
         if ok != self.health_ok:
             self.health_ok = ok
             self.emit()
