@@ -120,6 +120,16 @@ def test_local_frame_maps_the_run_frame_to_the_vehicles_own_ned_and_back():
     assert (back.x, back.y, back.z) == pytest.approx((42.0, -24.0, 6.0), abs=1e-3)
 
 
+def test_without_the_mavsdk_package_the_driver_says_what_to_install(monkeypatch):
+    import importlib.util
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "mavsdk" else real(name, *a))
+    context = RunContext(frame=Frame(Geodetic(*ORIGIN)))
+    with pytest.raises(DriverError, match=r"pip install 'hail-sdk\[px4\]'"):
+        MavsdkDriver(VehicleSpec("px4-1", "mavsdk", "udpin://127.0.0.1:14540"), context)
+
+
 # -- through the real MAVSDK --------------------------------------------------------------------
 
 

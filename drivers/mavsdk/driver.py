@@ -9,6 +9,7 @@ it sends DO_REPOSITION in a frame current PX4 refuses, and it cannot fly a given
 from __future__ import annotations
 
 import asyncio
+import importlib.util
 import logging
 from typing import AsyncIterator, Callable
 
@@ -16,7 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from hail import clock
 from hail.driver import Driver, RunContext, VehicleSpec
-from hail.errors import CommandRejected, ConfigError, HailError, LinkError, Reason
+from hail.errors import CommandRejected, ConfigError, DriverError, HailError, LinkError, Reason
 from hail.types import Telemetry, Vec3
 
 from .connection import Connection, parse_url
@@ -63,6 +64,9 @@ class MavsdkDriver(Driver):
 
     def __init__(self, spec: VehicleSpec, context: RunContext):
         super().__init__(spec, context)
+        if importlib.util.find_spec("mavsdk") is None:
+            raise DriverError(f"{spec.vehicle_id}: the mavsdk driver needs the mavsdk package: "
+                              "pip install 'hail-sdk[px4]' (or pip install mavsdk)")
         self.opts = self.parse_options(spec.options)
         self.url = parse_url(spec.address)
         self._connection: Connection = context.shared(
