@@ -285,7 +285,10 @@ class Vehicle:
 
     def _check_gate(self, command: str) -> None:
         if not self._autonomy:
-            raise CommandRejected(Reason.NOT_AUTONOMOUS, "Autonomy Mode is off", command)
+            cause, why = self._gate_cause  # what closed the gate last: says why an algorithm is shut out
+            detail = "Autonomy Mode is off" + (f" ({cause.value}: {why})" if cause is not Reason.NOT_AUTONOMOUS
+                                               else f" ({why})" if why else "")
+            raise CommandRejected(Reason.NOT_AUTONOMOUS, detail, command)
         reason, detail = self.readiness()
         if reason is not None:
             raise CommandRejected(reason, detail, command)

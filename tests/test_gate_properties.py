@@ -633,6 +633,22 @@ async def test_stale_telemetry_cancels_an_arrival_wait_with_link_lost():
     await v.close()
 
 
+async def test_after_the_gate_closed_itself_a_refusal_names_the_cause():
+    mock, v, _ = make_vehicle(drop_link_at_s=12.0)
+    await fly(v)
+    v.set_autonomy(True)
+    await clock.sleep(20)  # the link went at 12 s: the gate closed on stale telemetry
+    with pytest.raises(CommandRejected) as info:
+        await v.agent.goto((10, 0, 10), 2)
+    assert info.value.reason is Reason.NOT_AUTONOMOUS
+    assert info.value.detail.startswith("Autonomy Mode is off (LINK_LOST: telemetry ")
+    v.set_autonomy(False)  # already off: the cause stays
+    with pytest.raises(CommandRejected) as info:
+        await v.agent.hold()
+    assert "LINK_LOST" in info.value.detail
+    await v.close()
+
+
 async def test_position_lost_cancels_an_arrival_wait_with_not_ready():
     mock, v, _ = make_vehicle()
     await fly(v)

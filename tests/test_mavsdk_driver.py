@@ -234,7 +234,8 @@ async def test_a_dropped_link_is_link_lost_and_the_agent_refuses_algorithm_comma
         assert not lost.connected and not vehicle.autonomy
         with pytest.raises(CommandRejected) as err:
             await vehicle.agent.goto(Vec3(here.x + 1, here.y, here.z), 0.5)
-        assert err.value.reason in (Reason.LINK_LOST, Reason.NOT_AUTONOMOUS)
+        # the gate closed when the link went: the refusal says so
+        assert err.value.reason is Reason.NOT_AUTONOMOUS and "LINK_LOST" in err.value.detail
         assert vehicle.readiness()[0] is Reason.LINK_LOST
         with pytest.raises(CommandRejected) as err:
             await vehicle.goto(Vec3(here.x + 1, here.y, here.z), 0.5)  # the operator path too
