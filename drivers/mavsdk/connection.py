@@ -14,6 +14,8 @@ from concurrent.futures import ThreadPoolExecutor
 
 from hail.errors import ConfigError, LinkError
 
+from .results import bounded
+
 SCHEMES = ("udpin", "udpout", "tcpin", "tcpout", "serial")
 _HOST_PORT = re.compile(r"^(\[[0-9a-fA-F:]+\]|[^:/\s]+):(\d{1,5})$")
 _SERIAL = re.compile(r"^(/[^:\s]+)(:(\d+))?$")
@@ -114,7 +116,7 @@ class Connection:
         deadline = loop.time() + timeout_s
         seen: set[int] = set()
         while True:
-            for system in await asyncio.wait_for(self._sdk.get_systems(), max(0.1, deadline - loop.time())):
+            for system in await bounded(self._sdk.get_systems(), max(0.1, deadline - loop.time()), "connect"):
                 sysid = await system.get_system_id()
                 if not await system.has_autopilot():
                     continue

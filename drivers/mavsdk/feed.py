@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import logging
 import math
 from dataclasses import replace
 from typing import Callable
@@ -19,6 +20,8 @@ from hail.frames import yaw_ned_to_enu_deg
 from hail.types import Geodetic, Telemetry, Vec3
 
 from .local_frame import LocalFrame
+
+log = logging.getLogger(__name__)
 
 NAN3 = Vec3(math.nan, math.nan, math.nan)
 # A global/local pair re-ties the local frame only this slow: the two messages are not of
@@ -90,6 +93,10 @@ class Feed:
                 if not self.connected:
                     self._link(True, "telemetry resumed" if self._heard_before else "first telemetry")
                 handler(item)
+        except asyncio.CancelledError:
+            raise
+        except Exception as exc:  # this stream is gone; the others and the link watchdog carry on
+            log.warning("MAVSDK %s subscription ended: %r", name, exc)
         finally:
             await gen.aclose()
 
