@@ -5,7 +5,9 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import signal
 import statistics
+import subprocess
 import sys
 
 NOISE_NOTE = ("note: these machines are shared and noisy; read the figures as ratios from one run, "
@@ -37,3 +39,14 @@ def median(xs) -> float:
 
 def flush() -> None:
     sys.stdout.flush()
+
+
+def stop_process(proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
+    """SIGINT (a clean stop: an emulator closes its sockets), then kill if it does not exit in time."""
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()

@@ -13,13 +13,12 @@ calling the driver to the call returning accepted:
 from __future__ import annotations
 
 import asyncio
-import signal
 import socket
 import subprocess
 import sys
 import time
 
-from _benchutil import parse_args, print_header
+from _benchutil import parse_args, print_header, stop_process
 from drivers.mavsdk import MavsdkDriver
 from hail import Frame, Geodetic, RunContext, Vec3, Vehicle, VehicleSpec
 
@@ -87,12 +86,7 @@ async def measure(n_steady: int, n_switch: int) -> dict[str, list[float]]:
     finally:
         await vehicle.close()
         await context.close_shared()
-        emu.send_signal(signal.SIGINT)
-        try:
-            emu.wait(10)
-        except subprocess.TimeoutExpired:
-            emu.kill()
-            emu.wait()
+        stop_process(emu)
     return out
 
 

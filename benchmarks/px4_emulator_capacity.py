@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import os
 import selectors
-import signal
 import socket
 import subprocess
 import sys
@@ -28,7 +27,7 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import common as mav
 
-from _benchutil import flush, median, parse_args, print_header
+from _benchutil import flush, median, parse_args, print_header, stop_process
 
 REPO = Path(__file__).resolve().parent.parent
 LOOPBACK = "127.0.0.1"
@@ -122,13 +121,8 @@ def measure(n: int, warmup_s: float, window_s: float) -> dict:
         emu_cpu_s, rx_cpu_s = cpu_s(proc.pid) - emu0, time.process_time() - rx0
         drops = kernel_drops(base, n) - drops0
     finally:
-        if proc is not None and proc.poll() is None:
-            proc.send_signal(signal.SIGINT)  # a clean stop: the emulator closes its sockets
-            try:
-                proc.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+        if proc is not None:
+            stop_process(proc)
         sel.close()
         for s in socks:
             s.close()

@@ -11,7 +11,6 @@ from __future__ import annotations
 import asyncio
 import math
 import os
-import random
 import signal
 import subprocess
 import sys
@@ -32,7 +31,7 @@ from drivers.mavsdk.emulator.setpoints import decode_local_ned  # noqa: E402
 from drivers.mavsdk.emulator.vehicle import (  # noqa: E402
     ACCEPTED, IN_AIR, ON_GROUND, TEMPORARILY_REJECTED, Vehicle)
 from hail.types import Geodetic, Vec3  # noqa: E402
-from px4_harness import FAST, ORIGIN, Emulator, free_port, udp_port_free  # noqa: E402
+from px4_harness import FAST, ORIGIN, Emulator, free_port, free_port_range  # noqa: E402
 NAN = math.nan
 GCS_SYSID, GCS_COMPID = 245, 190
 
@@ -43,9 +42,7 @@ GCS_SYSID, GCS_COMPID = 245, 190
 def _clients(n: int):
     """n pymavlink ``udpin`` connections on consecutive free loopback ports: (base port, connections)."""
     for _ in range(100):
-        base = random.randint(20000, 60000 - n)
-        if not all(udp_port_free(base + i) for i in range(n)):
-            continue
+        base = free_port_range(n)
         conns = []
         try:
             for i in range(n):

@@ -175,10 +175,11 @@ class MavsdkDriver(Driver):
             log.info("%s: the vehicle left offboard for %s", self.vehicle_id, mode)
             self._drop_offboard()
 
-    def _drop_offboard(self) -> None:
+    def _drop_offboard(self) -> asyncio.Task | None:
+        """Forget offboard and stop the setpoints; returns the stream's cancelled task, if any."""
         self._offboard_on = False
         self._feed.target = None
-        self._stream.cancel()
+        return self._stream.cancel()
 
     def stopping_time_s(self, speed_m_s: float) -> float:
         # PX4 brakes at MPC_ACC_HOR, which the goto ramp must not exceed: braking at the ramp is the safe side.
@@ -211,9 +212,9 @@ class MavsdkDriver(Driver):
             raise translate(exc, command, said) from exc
 
     async def _leave_offboard(self) -> None:
-        await self._stream.stop()
-        self._feed.target = None
-        self._offboard_on = False
+        task = self._drop_offboard()
+        if task is not None:
+            await asyncio.gather(task, return_exceptions=True)
 
     def _offboard_active(self) -> bool:
         if self._offboard_on and not self._offboard_seen and self._feed.mode != OFFBOARD \

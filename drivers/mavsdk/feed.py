@@ -12,7 +12,6 @@ import asyncio
 import collections
 import logging
 import math
-from dataclasses import replace
 from typing import Callable
 
 from hail import clock
@@ -133,9 +132,6 @@ class Feed:
 
     def emit(self) -> None:
         self._on_sample(self.sample())
-
-    def disconnected_sample(self) -> Telemetry:
-        return replace(self.sample(), connected=False)
 
     def _position(self, p) -> None:
         geo = Geodetic(p.latitude_deg, p.longitude_deg, p.absolute_altitude_m)
