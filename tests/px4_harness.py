@@ -32,10 +32,20 @@ def free_port() -> int:
         return s.getsockname()[1]
 
 
+def _ephemeral_start() -> int:
+    try:
+        with open("/proc/sys/net/ipv4/ip_local_port_range") as f:
+            return int(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768  # Linux's default
+
+
 def free_port_range(n: int) -> int:
-    """A base port with n consecutive free UDP ports on 127.0.0.1."""
+    """A base port with n consecutive free UDP ports on 127.0.0.1, below the ephemeral range: the
+    emulator and MAVSDK bind ephemeral ports of their own, which must not land on the ones chosen here."""
+    top = _ephemeral_start() - n
     for _ in range(200):
-        base = random.randint(20000, 60000 - n)
+        base = random.randint(20000, top)
         if all(udp_port_free(base + i) for i in range(n)):
             return base
     raise RuntimeError("no free UDP ports on 127.0.0.1")

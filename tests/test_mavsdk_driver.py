@@ -224,6 +224,19 @@ async def test_denied_commands_arrive_as_vehicle_rejected_with_the_vehicles_word
 
 
 @pytest.mark.realtime
+async def test_a_command_whose_acknowledgement_is_lost_counts_when_the_vehicle_carries_it_out():
+    async with px4("--no-ack", "COMPONENT_ARM_DISARM", "--no-ack", "NAV_TAKEOFF", command_timeout_s=3.0) \
+            as ((driver,), _):
+        vehicle = Vehicle(driver)
+        await vehicle.connect(10)
+        await vehicle.arm()  # MAVSDK times out waiting for the ack; the heartbeat says armed
+        assert vehicle.state.armed or (await vehicle.wait_until(lambda s: s.armed, 1)).armed
+        await vehicle.takeoff(2.0)
+        await vehicle.wait_until(lambda s: s.in_air and abs(s.position.z - 2.0) < 0.05, 15)
+        assert vehicle.counts == {"accepted": 2, "rejected": 0}
+
+
+@pytest.mark.realtime
 async def test_a_dropped_link_is_link_lost_and_the_agent_refuses_algorithm_commands():
     async with px4("--drop-link-after", "6") as ((driver,), _):
         vehicle = await _airborne(driver)

@@ -477,6 +477,7 @@ def test_bad_options_exit_2_with_one_line():
     assert proc.returncode == 2 and proc.stderr.strip().startswith("hail: error:")
     assert emu_cli.main(["--deny", "NOT_A_COMMAND"]) == 2
     assert emu_cli.main(["--origin", "1,2"]) == 2
+    assert emu_cli.main(["--no-ack", "NO_SUCH_COMMAND"]) == 2
     assert emu_cli.parse_command_id("MAV_CMD_NAV_TAKEOFF") == emu_cli.parse_command_id("nav_takeoff") == 22
 
 

@@ -30,6 +30,9 @@ log = logging.getLogger(__name__)
 
 # A refusal's STATUSTEXT may arrive just after its COMMAND_ACK: wait this long for the words.
 WORDS_WAIT_S = 0.3
+# A command without acknowledgement counts as done if telemetry shows it within this long (the
+# heartbeat carrying mode and armed state comes at 1 Hz).
+EFFECT_WAIT_S = 2.5
 # PX4 reports its mode in the 1 Hz heartbeat: an offboard start not seen within this long did not hold.
 OFFBOARD_SEEN_WITHIN_S = 2.5
 OFFBOARD = "OFFBOARD"
@@ -48,6 +51,9 @@ class MavsdkDriver(Driver):
         setpoint_rate_hz: float = Field(20.0, ge=2.0, le=50.0)  # PX4 needs more than 2 Hz
         goto_accel_m_s2: float | None = Field(2.0, gt=0)  # ramp of the goto reference (None: none)
         home_timeout_s: float = Field(3.0, gt=0)  # takeoff waits this long for the home position
+        # setpoints stream this long before offboard starts: PX4 refuses offboard until one has arrived,
+        # and on a lossy link a single setpoint may not
+        offboard_lead_s: float = Field(0.2, ge=0)
         forward: str | None = None  # a ground station's URL (udpout://127.0.0.1:14550): MAVSDK relays to it
 
         @field_validator("forward")
@@ -193,8 +199,12 @@ class MavsdkDriver(Driver):
         if not self._feed.connected:
             raise LinkError(f"{self.vehicle_id}: {command}: link lost")
 
-    async def _call(self, command: str, make_call, words: bool = True):
-        """One MAVSDK call, bounded in time, its failure as a ``HailError`` with the vehicle's words."""
+    async def _call(self, command: str, make_call, words: bool = True,
+                    effect: Callable[[], bool] | None = None):
+        """One MAVSDK call, bounded in time, its failure as a ``HailError`` with the vehicle's words.
+
+        ``effect`` tells from telemetry whether the command took hold: on a lossy link the vehicle
+        may act on a command whose acknowledgement never arrives, and that is an acceptance."""
         self._check_link(command)
         t0_s = clock.now()
         future = asyncio.ensure_future(make_call())
@@ -202,14 +212,16 @@ class MavsdkDriver(Driver):
         future.add_done_callback(self._inflight.discard)
         try:
             return await bounded(asyncio.shield(future), self.opts.command_timeout_s, command)
-        except HailError:
-            raise
         except Exception as exc:
-            said = ""
-            if words:
+            error = translate(exc, command)
+            if isinstance(error, LinkError) and effect is not None and self._feed.connected \
+                    and await self._until(effect, EFFECT_WAIT_S):
+                log.info("%s: %s: no acknowledgement, but the vehicle did it", self.vehicle_id, command)
+                return None
+            if words and not isinstance(exc, HailError):
                 await clock.sleep(WORDS_WAIT_S)
-                said = self._feed.words_since(t0_s)
-            raise translate(exc, command, said) from exc
+                error = translate(exc, command, self._feed.words_since(t0_s))
+            raise error from exc
 
     async def _leave_offboard(self) -> None:
         task = self._drop_offboard()
@@ -229,7 +241,13 @@ class MavsdkDriver(Driver):
             raise CommandRejected(Reason.VEHICLE_REJECTED, "not in air", command)
         await self._call(f"{command} setpoint", lambda: self._stream.send_now(plan(clock.now())), words=False)
         if not self._offboard_active():
-            await self._call(command, self._offboard.start)
+            self._stream.start()
+            try:
+                await clock.sleep(self.opts.offboard_lead_s)
+                await self._call(command, self._offboard.start, effect=self._mode_is(OFFBOARD))
+            except BaseException:
+                await self._stream.stop()  # refused (or cancelled): no stream without offboard
+                raise
             self._offboard_on, self._offboard_seen = True, self._feed.mode == OFFBOARD
             self._offboard_since_s = clock.now()
             # The vehicle follows from now: a reference started before would already be ahead of it.
@@ -238,8 +256,11 @@ class MavsdkDriver(Driver):
         self._feed.target = target
 
     # -- commands ----------------------------------------------------------
+    def _mode_is(self, *modes: str) -> Callable[[], bool]:
+        return lambda: self._feed.mode in modes
+
     async def arm(self) -> None:
-        await self._call("arm", self._action.arm)
+        await self._call("arm", self._action.arm, effect=lambda: self._feed.armed)
 
     async def takeoff(self, altitude_m: float) -> None:
         self._check_link("takeoff")
@@ -252,12 +273,14 @@ class MavsdkDriver(Driver):
                                   f"home ({home_amsl_m - self.context.frame.origin.alt_m:.2f} m)", "takeoff")
         await self._leave_offboard()
         await self._call("takeoff", lambda: self._action.set_takeoff_altitude(relative_m))
-        await self._call("takeoff", self._action.takeoff)
+        on_ground = not self._feed.in_air
+        await self._call("takeoff", self._action.takeoff,
+                         effect=lambda: self._feed.mode == "TAKEOFF" or (on_ground and self._feed.in_air))
 
     async def land(self) -> None:
         self._check_link("land")
         await self._leave_offboard()
-        await self._call("land", self._action.land)
+        await self._call("land", self._action.land, effect=self._mode_is("LAND"))
 
     async def goto(self, target: Vec3, speed_m_s: float) -> None:
         target = Vec3(*target)
@@ -280,6 +303,6 @@ class MavsdkDriver(Driver):
         if not self._feed.in_air:
             return  # on the ground there is nothing to stop
         if was_offboard:
-            await self._call("hold", self._offboard.stop)  # MAVSDK switches PX4 to Hold
+            await self._call("hold", self._offboard.stop, effect=self._mode_is("HOLD"))  # MAVSDK: PX4 to Hold
         else:
-            await self._call("hold", self._action.hold)
+            await self._call("hold", self._action.hold, effect=self._mode_is("HOLD"))

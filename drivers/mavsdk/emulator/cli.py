@@ -40,7 +40,7 @@ def _floats(text: str, n: tuple[int, ...], what: str) -> list[float]:
     return values
 
 
-def parse_command_id(text: str) -> int:
+def parse_command_id(text: str, option: str = "--deny") -> int:
     """A MAV_CMD by number (``22``) or name (``MAV_CMD_NAV_TAKEOFF`` or ``NAV_TAKEOFF``)."""
     text = text.strip()
     if text.isdigit():
@@ -49,7 +49,7 @@ def parse_command_id(text: str) -> int:
     name = name if name.startswith("MAV_CMD_") else f"MAV_CMD_{name}"
     value = getattr(mav, name, None)
     if not isinstance(value, int):
-        raise UsageError(f"--deny: unknown command {text!r} (a MAV_CMD number or name)")
+        raise UsageError(f"{option}: unknown command {text!r} (a MAV_CMD number or name)")
     return value
 
 
@@ -118,6 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the link goes silent (both ways) S seconds after start")
     p.add_argument("--deny", action="append", default=[], metavar="COMMAND",
                    help="always answer this MAV_CMD (number or name) with DENIED (repeatable)")
+    p.add_argument("--no-ack", action="append", default=[], metavar="COMMAND",
+                   help="carry out this MAV_CMD but never acknowledge it, as if every ack were lost (repeatable)")
     p.add_argument("--seed", type=int, default=0, help="seed of the packet-loss draws (default 0)")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     p.add_argument("-v", "--verbose", action="store_true", help="print every STATUSTEXT the vehicles send")
@@ -144,6 +146,7 @@ def configs(args) -> list[NodeConfig]:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     deny = frozenset(parse_command_id(d) for d in args.deny)
+    no_ack = frozenset(parse_command_id(c, "--no-ack") for c in args.no_ack)
     table = ParamTable()
     params = dict(_param_override(t, table) for t in args.param)
     params.setdefault("MPC_ACC_HOR", args.max_accel)
@@ -161,7 +164,7 @@ def configs(args) -> list[NodeConfig]:
             remote_port=args.base_port if args.shared_port else args.base_port + i,
             local_port=args.listen_base_port + i if args.listen_base_port else 0, position_hz=args.rate_hz,
             fix_delay_s=args.fix_delay, battery_drain_per_s=args.battery_drain, params=params, faults=faults,
-            deny=deny, seed=args.seed, rates_hz=rates))
+            deny=deny, no_ack=no_ack, seed=args.seed, rates_hz=rates))
     return out
 
 

@@ -47,6 +47,7 @@ class NodeConfig:
     params: dict = field(default_factory=dict)
     faults: Faults = field(default_factory=Faults)
     deny: frozenset = frozenset()
+    no_ack: frozenset = frozenset()  # commands carried out but never acknowledged (an ack always lost)
     seed: int = 0
     rates_hz: dict = field(default_factory=dict)  # stream rates by message id, replacing the defaults
 
@@ -67,6 +68,7 @@ class VehicleNode:
         self.config = config
         self.sysid = config.sysid
         self.deny = frozenset(config.deny)
+        self.no_ack = frozenset(config.no_ack)
         self.log = log
         self.link = UdpLink(config.remote_port, self._on_datagram, config.faults, seed=config.seed * 1000 + self.sysid,
                             clock=clock)
@@ -131,6 +133,8 @@ class VehicleNode:
 
     # -- commands ----------------------------------------------------------
     def _ack(self, msg, command: int, result: int) -> None:
+        if command in self.no_ack:
+            return
         self.mav.send(self.mav.command_ack_encode(command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()))
 
     def _on_command_long(self, msg) -> None:
