@@ -19,7 +19,7 @@ import sys
 import time
 
 from _benchutil import parse_args, print_header, stop_process
-from drivers.mavsdk import MavsdkDriver
+from hail_drivers.mavsdk import MavsdkDriver
 from hail import Frame, Geodetic, RunContext, Vec3, Vehicle, VehicleSpec
 
 ORIGIN = (47.397742, 8.545594, 488.0)
@@ -44,7 +44,7 @@ async def timed(samples: list[float], call) -> None:
 
 async def measure(n_steady: int, n_switch: int) -> dict[str, list[float]]:
     port = free_udp_port()
-    emu = subprocess.Popen([sys.executable, "-m", "drivers.mavsdk.emulator", "--base-port", str(port),
+    emu = subprocess.Popen([sys.executable, "-m", "hail_drivers.mavsdk.emulator", "--base-port", str(port),
                             "--fix-delay", "0.2", "--duration", "600", "--param", "MPC_TKO_SPEED=3",
                             "--stream", "HEARTBEAT=5"],  # mode changes seen sooner: shorter waits between samples
                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -1,6 +1,6 @@
 """PX4 emulator capacity: how many vehicles one emulator process serves at full telemetry rate.
 
-For each vehicle count N, one emulator subprocess (``python -m drivers.mavsdk.emulator --count N``,
+For each vehicle count N, one emulator subprocess (``python -m hail_drivers.mavsdk.emulator --count N``,
 GPS fix at boot) streams to N UDP sockets this script binds on 127.0.0.1 (base..base+N-1). A vehicle
 sends to its configured port until something sends to it, so no heartbeat is needed. After a
 warm-up, the script counts datagrams per vehicle over a window and reports the GLOBAL_POSITION_INT
@@ -102,7 +102,7 @@ def measure(n: int, warmup_s: float, window_s: float) -> dict:
             sel.register(s, selectors.EVENT_READ, i)
         startup_timeout_s = 30.0
         proc = subprocess.Popen(
-            [sys.executable, "-m", "drivers.mavsdk.emulator", "--count", str(n), "--base-port", str(base),
+            [sys.executable, "-m", "hail_drivers.mavsdk.emulator", "--count", str(n), "--base-port", str(base),
              "--rate-hz", str(RATE_HZ), "--fix-delay", "0",
              "--duration", str(startup_timeout_s + warmup_s + window_s + 10)],  # a backstop if we die
             cwd=REPO, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

@@ -1,4 +1,4 @@
-"""Running ``python -m drivers.mavsdk.emulator`` in tests: the process, free loopback ports, fast streams."""
+"""Running ``python -m hail_drivers.mavsdk.emulator`` in tests: the process, free loopback ports, fast streams."""
 
 from __future__ import annotations
 
@@ -52,11 +52,11 @@ def free_port_range(n: int) -> int:
 
 
 class Emulator:
-    """A running ``python -m drivers.mavsdk.emulator`` process; its stdout lines are collected by a thread."""
+    """A running ``python -m hail_drivers.mavsdk.emulator`` process; its stdout lines are collected by a thread."""
 
     def __init__(self, args: list[str], count: int = 1):
         self.err = tempfile.TemporaryFile(mode="w+")
-        self.proc = subprocess.Popen([sys.executable, "-m", "drivers.mavsdk.emulator", *args], stdout=subprocess.PIPE,
+        self.proc = subprocess.Popen([sys.executable, "-m", "hail_drivers.mavsdk.emulator", *args], stdout=subprocess.PIPE,
                                      stderr=self.err, text=True, bufsize=1)
         self.lines: list[str] = []
         self._reader = threading.Thread(target=self._read, daemon=True)

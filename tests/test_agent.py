@@ -9,7 +9,7 @@ import math
 import numpy as np
 import pytest
 
-from drivers.sim import SimDriver
+from hail_drivers.sim import SimDriver
 from hail import (
     ArrivalTimeout,
     Bounds,

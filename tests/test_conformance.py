@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from drivers.sim import SimDriver
+from hail_drivers.sim import SimDriver
 from hail import Reason, Vec3, clock
 from hail.driver import CAPABILITIES, RunContext, VehicleSpec
 from hail.errors import CommandRejected

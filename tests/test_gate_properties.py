@@ -775,7 +775,7 @@ async def test_an_operator_motion_command_takes_over(command):
 
 
 async def test_operator_takeover_on_the_simulator_flies_the_operators_goto():
-    from drivers.sim import SimDriver
+    from hail_drivers.sim import SimDriver
     from hail.driver import RunContext, VehicleSpec
 
     drv = SimDriver(VehicleSpec("s1", "sim", start=Vec3(0, 0, 10)), RunContext(frame=None))

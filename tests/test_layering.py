@@ -23,11 +23,15 @@ WALL_CLOCK_CALLS = {
     ("date", "today"),
 }
 VENDOR_LIBS = {"mavsdk", "pymavlink", "cflib"}
+# folder -> the import name it is installed under (pyproject's package-dir)
+INSTALLED_AS = {"drivers": "hail_drivers", "algorithms": "hail_algorithms"}
+DRIVERS, ALGORITHMS = "hail_drivers", "hail_algorithms"
 
 
 def _module_of(path: Path) -> str:
     rel = path.relative_to(ROOT).with_suffix("")
     parts = list(rel.parts)
+    parts[0] = INSTALLED_AS.get(parts[0], parts[0])
     if parts[-1] == "__init__":
         parts.pop()
     return ".".join(parts)
@@ -100,16 +104,16 @@ def violations(files, forbidden: set[str]) -> list[str]:
 
 def test_import_scanner_sees_every_form():
     src = textwrap.dedent("""
-        import drivers.sim
-        from algorithms import patrol
+        import hail_drivers.sim
+        from hail_algorithms import patrol
         from .. import config
         import importlib
-        importlib.import_module("drivers.px4")
+        importlib.import_module("hail_drivers.px4")
         def f():
-            import algorithms.x as y
+            import hail_algorithms.x as y
     """)
     names = {n for _, n in imported_modules(src, "hail.testing.mock", False)}
-    assert {"drivers.sim", "algorithms", "algorithms.patrol", "hail.config", "drivers.px4", "algorithms.x"} <= names
+    assert {"hail_drivers.sim", "hail_algorithms", "hail_algorithms.patrol", "hail.config", "hail_drivers.px4", "hail_algorithms.x"} <= names
     names = {n for _, n in imported_modules("from . import errors\nfrom .types import Vec3", "hail", True)}
     assert {"hail.errors", "hail.types", "hail.types.Vec3"} <= names
 
@@ -140,7 +144,7 @@ def test_the_tree_is_there():
 
 
 def test_hail_imports_neither_drivers_nor_algorithms_statically():
-    assert violations(HAIL_FILES, {"drivers", "algorithms"}) == []
+    assert violations(HAIL_FILES, {DRIVERS, ALGORITHMS, "drivers", "algorithms"}) == []
 
 
 def test_hail_imports_neither_drivers_nor_algorithms_at_runtime():
@@ -155,7 +159,7 @@ def test_hail_imports_neither_drivers_nor_algorithms_at_runtime():
         hail.registry.names(hail.registry.DRIVERS)
         hail.parse_config({"vehicles": [{"id": "a"}], "algorithm": {"name": "x"}, "run": {"duration_s": 1}},
                           check_plugins=False)
-        loaded = sorted(m for m in sys.modules if m.split(".")[0] in ("drivers", "algorithms"))
+        loaded = sorted(m for m in sys.modules if m.split(".")[0] in ("hail_drivers", "hail_algorithms", "drivers", "algorithms"))
         print("hail modules:", len([m for m in sys.modules if m.startswith("hail")]))
         print("offenders:", loaded)
         sys.exit(1 if loaded else 0)
@@ -172,24 +176,13 @@ def test_hail_does_not_import_vendor_libraries():
 
 
 def test_drivers_never_import_algorithms():
-    assert violations(DRIVER_FILES, {"algorithms"}) == []
+    assert violations(DRIVER_FILES, {ALGORITHMS, "algorithms"}) == []
 
 
 def test_algorithms_import_no_driver_and_no_vendor_library():
-    assert violations(ALGORITHM_FILES, {"drivers"} | VENDOR_LIBS) == []
+    assert violations(ALGORITHM_FILES, {DRIVERS, "drivers"} | VENDOR_LIBS) == []
 
 
 @pytest.mark.parametrize("path", ALGORITHM_FILES, ids=lambda p: p.name)
 def test_algorithms_never_read_a_wall_clock(path):
     assert wall_clock_uses(path.read_text()) == []
-
-
-def test_algorithms_import_no_driver_or_vendor_library():
-    # Algorithms reach vehicles only through hail: no driver package, no vehicle vendor library.
-    banned = {"drivers", "mavsdk", "pymavlink", "cflib"}
-    bad = []
-    for f in ALGORITHM_FILES:
-        for line, name in imported_modules(f.read_text(), _module_of(f), f.name == "__init__.py"):
-            if _top(name) in banned:
-                bad.append(f"{f.relative_to(ROOT)}:{line} imports {name}")
-    assert bad == []

@@ -19,13 +19,15 @@ import yaml
 pytest.importorskip("mavsdk")
 pytest.importorskip("pymavlink")
 
+pytestmark = pytest.mark.slow  # real MAVSDK against emulator processes, in real time
+
 from mavsdk.plugins.action import ActionError, ActionResult  # noqa: E402
 from mavsdk.plugins.offboard import OffboardError, OffboardResult  # noqa: E402
 
-from drivers.mavsdk import MavsdkDriver  # noqa: E402
-from drivers.mavsdk.connection import parse_url  # noqa: E402
-from drivers.mavsdk.local_frame import LocalFrame  # noqa: E402
-from drivers.mavsdk.results import translate  # noqa: E402
+from hail_drivers.mavsdk import MavsdkDriver  # noqa: E402
+from hail_drivers.mavsdk.connection import parse_url  # noqa: E402
+from hail_drivers.mavsdk.local_frame import LocalFrame  # noqa: E402
+from hail_drivers.mavsdk.results import translate  # noqa: E402
 from hail import (CommandRejected, ConfigError, Frame, Geodetic, LinkError, Reason, RunContext, Vec3,  # noqa: E402
                   Vehicle, VehicleSpec, clock, parse_config, run_async)
 from hail.errors import DriverError  # noqa: E402

@@ -22,13 +22,15 @@ import pytest
 os.environ.setdefault("MAVLINK20", "1")  # before pymavlink's mavutil picks its wire protocol
 
 mavutil = pytest.importorskip("pymavlink.mavutil")
+
+pytestmark = pytest.mark.slow  # emulator processes on loopback, in real time
 from pymavlink.dialects.v20 import common as mav  # noqa: E402
 
-from drivers.mavsdk.emulator import cli as emu_cli  # noqa: E402
-from drivers.mavsdk.emulator.modes import Mode, decode_custom_mode, mode_from_set_mode  # noqa: E402
-from drivers.mavsdk.emulator.params import INT32, REAL32, Param, ParamTable, from_wire, to_wire  # noqa: E402
-from drivers.mavsdk.emulator.setpoints import decode_local_ned  # noqa: E402
-from drivers.mavsdk.emulator.vehicle import (  # noqa: E402
+from hail_drivers.mavsdk.emulator import cli as emu_cli  # noqa: E402
+from hail_drivers.mavsdk.emulator.modes import Mode, decode_custom_mode, mode_from_set_mode  # noqa: E402
+from hail_drivers.mavsdk.emulator.params import INT32, REAL32, Param, ParamTable, from_wire, to_wire  # noqa: E402
+from hail_drivers.mavsdk.emulator.setpoints import decode_local_ned  # noqa: E402
+from hail_drivers.mavsdk.emulator.vehicle import (  # noqa: E402
     ACCEPTED, IN_AIR, ON_GROUND, TEMPORARILY_REJECTED, Vehicle)
 from hail.types import Geodetic, Vec3  # noqa: E402
 from px4_harness import FAST, ORIGIN, Emulator, free_port, free_port_range  # noqa: E402

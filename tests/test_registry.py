@@ -38,8 +38,8 @@ def test_installed_names():
 
 
 def test_entry_points_load_the_right_classes():
-    from algorithms.patrol import Patrol
-    from drivers.sim import SimDriver
+    from hail_algorithms.patrol import Patrol
+    from hail_drivers.sim import SimDriver
 
     assert registry.load_driver("sim") is SimDriver
     assert registry.load_driver("mock") is MockDriver
@@ -56,13 +56,13 @@ def test_entry_points_are_loaded_lazily():
         from hail import registry
         names = registry.names(registry.DRIVERS) + registry.names(registry.ALGORITHMS)
         assert {"sim", "mock", "patrol"} <= set(names), names
-        before = sorted(m for m in sys.modules if m.split(".")[0] in ("drivers", "algorithms"))
+        before = sorted(m for m in sys.modules if m.split(".")[0] in ("hail_drivers", "hail_algorithms"))
         assert before == [], before
         registry.load_driver("sim")
-        assert "drivers.sim" in sys.modules
-        assert not any(m.startswith("algorithms") for m in sys.modules), "loading sim imported an algorithm"
+        assert "hail_drivers.sim" in sys.modules
+        assert not any(m.startswith("hail_algorithms") for m in sys.modules), "loading sim imported an algorithm"
         registry.load_algorithm("patrol")
-        assert "algorithms.patrol" in sys.modules
+        assert "hail_algorithms.patrol" in sys.modules
         print("ok")
     """)
     assert proc.returncode == 0, proc.stderr
@@ -70,18 +70,18 @@ def test_entry_points_are_loaded_lazily():
 
 
 def test_module_class_paths():
-    from drivers.sim import SimDriver
-    from drivers.sim.driver import SimDriver as Same
+    from hail_drivers.sim import SimDriver
+    from hail_drivers.sim.driver import SimDriver as Same
 
-    assert registry.load_driver("drivers.sim:SimDriver") is SimDriver
-    assert registry.load_driver("drivers.sim.driver:SimDriver") is Same is SimDriver
+    assert registry.load_driver("hail_drivers.sim:SimDriver") is SimDriver
+    assert registry.load_driver("hail_drivers.sim.driver:SimDriver") is Same is SimDriver
     assert registry.load_driver("hail.testing.mock:MockDriver") is MockDriver
-    assert registry.load(registry.DRIVERS, "drivers.sim:SimDriver.Options") is SimDriver.Options  # dotted attribute
+    assert registry.load(registry.DRIVERS, "hail_drivers.sim:SimDriver.Options") is SimDriver.Options  # dotted attribute
 
 
 @pytest.mark.parametrize("name, fragment", [
     ("no_such_module_xyz:Thing", "cannot import 'no_such_module_xyz:Thing'"),
-    ("drivers.sim:NoSuchClass", "cannot import 'drivers.sim:NoSuchClass'"),
+    ("hail_drivers.sim:NoSuchClass", "cannot import 'hail_drivers.sim:NoSuchClass'"),
 ])
 def test_bad_module_paths(name, fragment):
     with pytest.raises(PluginNotFound) as info:

@@ -135,7 +135,7 @@ def small_cfg(algorithm: str, params: dict | None = None, **run) -> hail.Config:
 
 
 def test_sim_defaults_assumed_by_the_geometry():
-    from drivers.sim import SimDriver
+    from hail_drivers.sim import SimDriver
 
     assert SimDriver.Options().climb_rate_m_s == 1.0
 

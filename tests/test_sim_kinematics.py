@@ -8,8 +8,8 @@ import time
 import numpy as np
 import pytest
 
-from drivers.sim import SimDriver, SimWorld
-from drivers.sim.kinematics import plan_goto, plan_hold, plan_velocity, plan_vertical
+from hail_drivers.sim import SimDriver, SimWorld
+from hail_drivers.sim.kinematics import plan_goto, plan_hold, plan_velocity, plan_vertical
 from hail import clock
 from hail.driver import RunContext, VehicleSpec
 from hail.errors import CommandRejected, ConfigError, Reason

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 import hail
-from algorithms.stigmergy import Stigmergy
-from algorithms.stigmergy.algorithm import first_user
-from algorithms.stigmergy.datastore import DeliveryLog, Store, generated_by
-from algorithms.stigmergy.metrics import dissemination_times, route_position, separations, service_intervals
-from algorithms.stigmergy.scenarios import point_at, scenario_config, square
+from hail_algorithms.stigmergy import Stigmergy
+from hail_algorithms.stigmergy.algorithm import first_user
+from hail_algorithms.stigmergy.datastore import DeliveryLog, Store, generated_by
+from hail_algorithms.stigmergy.metrics import dissemination_times, route_position, separations, service_intervals
+from hail_algorithms.stigmergy.scenarios import point_at, scenario_config, square
 from hail import registry
 
 
@@ -298,8 +298,8 @@ class ScriptedLink:
 
 
 def exchange_setup(script, association_delay_s=0.0, **params):
-    from algorithms.stigmergy import StigmergyParams
-    from algorithms.stigmergy.nodes import Ferry, UserNode
+    from hail_algorithms.stigmergy import StigmergyParams
+    from hail_algorithms.stigmergy.nodes import Ferry, UserNode
     from hail.comms import Medium
 
     link = ScriptedLink(script)

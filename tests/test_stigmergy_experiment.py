@@ -13,7 +13,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from algorithms.stigmergy import experiment, presets, report
+from hail_algorithms.stigmergy import experiment, presets, report
 
 ROOT = Path(__file__).resolve().parents[1]
 HAIL = Path(sys.executable).with_name("hail")
@@ -252,7 +252,7 @@ def test_a_failed_run_names_its_seed(capsys, monkeypatch):
 
 
 def test_plot_writes_a_png_of_the_first_runs_speeds(capsys, tmp_path, monkeypatch):
-    from algorithms.stigmergy import plot
+    from hail_algorithms.stigmergy import plot
 
     seen = {}
     real = plot.plot_speeds

@@ -7,7 +7,7 @@ import asyncio
 
 import pytest
 
-from drivers.sim import SimDriver
+from hail_drivers.sim import SimDriver
 from hail import CommandCancelled, CommandRejected, Reason, Swarm, Vec3, Vehicle, clock
 from hail.driver import RunContext, VehicleSpec
 from hail.testing import MockDriver

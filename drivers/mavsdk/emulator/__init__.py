@@ -4,7 +4,7 @@ One process serves N vehicles (system ids 1..N, component 1) on one asyncio loop
 Vehicle i sends to ``127.0.0.1:BASE_PORT+i`` the way PX4 SITL sends to a ground
 station or MAVSDK (``udpin://127.0.0.1:BASE_PORT+i``) and replies to whatever
 address last sent to it. Motion comes from the simulator's kinematics
-(``drivers.sim.kinematics``); faults (loss, latency, a dropped link, denied
+(``hail_drivers.sim.kinematics``); faults (loss, latency, a dropped link, denied
 commands) are injected from the command line.
 
 Modules, one job each: ``modes`` (PX4 custom modes), ``params`` (the parameter

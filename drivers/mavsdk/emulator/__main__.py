@@ -1,4 +1,4 @@
-"""``python -m drivers.mavsdk.emulator``: the same as ``hail emulate px4``."""
+"""``python -m hail_drivers.mavsdk.emulator``: the same as ``hail emulate px4``."""
 
 import sys
 

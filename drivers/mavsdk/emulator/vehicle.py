@@ -1,6 +1,6 @@
 """The emulated PX4 multicopter: arming, modes and their requirements, failsafes, and motion.
 
-Motion is the simulator's analytic kinematics (``drivers.sim.kinematics``): every
+Motion is the simulator's analytic kinematics (``hail_drivers.sim.kinematics``): every
 manoeuvre replaces the vehicle's ``Motion`` and the state between commands is
 evaluated from it. A 20 Hz control step (``tick``) does what PX4's own loops do:
 it notices a finished manoeuvre (takeoff reached, touchdown), follows offboard
@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from functools import cached_property
 from typing import Callable
 
-from drivers.sim import kinematics as kin
+from hail_drivers.sim import kinematics as kin
 from hail.frames import Frame
 from hail.types import Geodetic, Vec3
 
