@@ -8,34 +8,33 @@ raises ``CommandRejected`` with a reason code. Accepted is not arrived: use
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 from . import clock
 from .types import State, Vec3
-
-if TYPE_CHECKING:
-    from .vehicle import Vehicle
 
 
 @dataclass(frozen=True)
 class Command:
     """Handle of an accepted goto: where to, and when it was accepted."""
 
-    _vehicle: Any
+    _agent: Any  # the MobilityAgent that sent it
     kind: str
     target: Vec3 | None
     accepted_at_s: float
 
     async def arrived(self, tolerance_m: float = 0.5, timeout_s: float | None = None) -> State:
-        return await self._vehicle.agent.arrived(self.target, tolerance_m, timeout_s)
+        return await self._agent.arrived(self.target, tolerance_m, timeout_s)
 
 
 class MobilityAgent:
-    """Algorithm-facing view of one vehicle. Its commands pass the autonomy gate."""
+    """Algorithm-facing view of one vehicle. Its commands pass the autonomy gate.
+
+    It wraps a ``hail.vehicle.Vehicle`` (which creates it; no import either way round)."""
 
     __slots__ = ("_v",)
 
-    def __init__(self, vehicle: "Vehicle"):
+    def __init__(self, vehicle: Any):
         self._v = vehicle
 
     @property
@@ -53,37 +52,36 @@ class MobilityAgent:
 
     @property
     def autonomous(self) -> bool:
-        return self._v.autonomy
+        return self._v.gate.on
 
     async def wait_autonomous(self, timeout_s: float | None = None) -> None:
-        """Return once the operator (or the runner) has switched Autonomy Mode on."""
-        await self._v.wait_autonomy(True, timeout_s)
+        """Return once the operator (or the runner) has switched Autonomy Mode on;
+        ``hail.AutonomyTimeout`` after ``timeout_s``."""
+        await self._v.gate.wait(True, timeout_s)
 
     async def goto(self, point, speed_m_s: float | None = None) -> Command:
         """Fly straight to ``point`` (local ENU metres) at ``speed_m_s``."""
         v = self._v
-        await v._run_algorithm("goto", lambda: v._build_goto(point, speed_m_s))
-        return Command(v, "goto", v._target, clock.now())  # == v.state.time_s, without building a State
+        await v.run_algorithm("goto", lambda: v.orders.goto(point, speed_m_s))
+        return Command(self, "goto", v.target, clock.now())  # == v.state.time_s, without building a State
 
     async def set_velocity(self, velocity) -> None:
         v = self._v
-        await v._run_algorithm("set_velocity", lambda: v._build_velocity(velocity))
+        await v.run_algorithm("set_velocity", lambda: v.orders.set_velocity(velocity))
 
     async def hold(self) -> None:
-        v = self._v
-        await v._run_algorithm("hold", v._build_hold)
+        await self._v.run_algorithm("hold", self._v.orders.hold)
 
     async def takeoff(self, altitude_m: float) -> None:
         v = self._v
-        await v._run_algorithm("takeoff", lambda: v._build_takeoff(altitude_m))
+        await v.run_algorithm("takeoff", lambda: v.orders.takeoff(altitude_m))
 
     async def land(self) -> None:
-        v = self._v
-        await v._run_algorithm("land", v._build_land)
+        await self._v.run_algorithm("land", self._v.orders.land)
 
     async def arrived(self, target=None, tolerance_m: float = 0.5, timeout_s: float | None = None) -> State:
         """Wait until within ``tolerance_m`` of ``target`` (default: the current goto target).
 
         Cancelled with ``CommandCancelled`` if the gate closes meanwhile.
         """
-        return await self._v._pending_call("arrived", self._v.arrived(target, tolerance_m, timeout_s))
+        return await self._v.gate.pending("arrived", self._v.arrived(target, tolerance_m, timeout_s))

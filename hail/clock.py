@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import asyncio
 
+from .errors import WaitTimeout
+
 _EPOCH_ATTR = "_hail_epoch_s"  # kept on the loop object itself: read on every now()
 
 
@@ -34,11 +36,26 @@ async def sleep_until(t_s: float) -> None:
     await asyncio.sleep(max(0.0, t_s - now()))
 
 
-def timeout(seconds: float | None):
-    """``async with clock.timeout(5): ...`` raises ``TimeoutError`` after 5 s of loop time."""
-    return asyncio.timeout(seconds)
+class timeout:
+    """``async with clock.timeout(5): ...`` raises ``hail.WaitTimeout`` (a ``TimeoutError``) after 5 s
+    of loop time; ``None`` waits forever."""
+
+    __slots__ = ("_seconds", "_cm")
+
+    def __init__(self, seconds: float | None):
+        self._seconds = seconds
+        self._cm = asyncio.timeout(seconds)
+
+    async def __aenter__(self):
+        return await self._cm.__aenter__()
+
+    async def __aexit__(self, exc_type, exc, tb):
+        try:
+            return await self._cm.__aexit__(exc_type, exc, tb)
+        except TimeoutError as expired:
+            raise WaitTimeout(f"timed out after {self._seconds:g} s") from expired
 
 
 async def wait_for(awaitable, seconds: float | None):
-    async with asyncio.timeout(seconds):
+    async with timeout(seconds):
         return await awaitable

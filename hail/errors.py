@@ -20,7 +20,7 @@ class Reason(str, enum.Enum):
     VEHICLE_REJECTED = "VEHICLE_REJECTED"  # the autopilot said no
     UNSUPPORTED = "UNSUPPORTED"  # the driver or vehicle cannot do this
     INVALID = "INVALID"  # malformed argument (NaN, wrong type, negative speed...)
-    CANCELLED = "CANCELLED"  # pending command cancelled because the gate closed
+    CANCELLED = "CANCELLED"  # pending command cancelled: the gate closed, or a newer command superseded it
 
 
 class HailError(Exception):
@@ -68,12 +68,21 @@ class CommandRejected(HailError):
 
 
 class CommandCancelled(CommandRejected):
-    """A pending algorithm command was cancelled because Autonomy Mode ended or readiness was lost."""
+    """A pending command was cancelled: Autonomy Mode ended or readiness was lost (``cause`` says
+    which), or a newer command for the same vehicle superseded it (``cause`` is ``CANCELLED``)."""
 
     def __init__(self, detail: str = "", command: str = "", cause: Reason = Reason.NOT_AUTONOMOUS):
         self.cause = cause
         super().__init__(Reason.CANCELLED, detail or f"gate closed ({cause.value})", command)
 
 
-class ArrivalTimeout(HailError, TimeoutError):
+class WaitTimeout(HailError, TimeoutError):
+    """A wait on the run's clock ran out (``clock.timeout``, a wait for a vehicle state)."""
+
+
+class ArrivalTimeout(WaitTimeout):
     """The vehicle did not arrive within the given time."""
+
+
+class AutonomyTimeout(WaitTimeout):
+    """Autonomy Mode did not switch within the given time."""

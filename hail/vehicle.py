@@ -7,6 +7,9 @@ the vehicle ready, then argument checks, then the bounds, then the driver. The
 bounds; an operator motion command takes over, switching Autonomy Mode off.
 Closing the gate (operator switch, or readiness lost) cancels the algorithm's
 pending commands with ``CommandCancelled`` and leaves the vehicle holding.
+Whatever the path, the vehicle carries out one command at a time and the latest
+wins (``hail.slot``): the gate's hold reaches the driver only after a cancelled
+command has unwound.
 """
 
 from __future__ import annotations
@@ -14,34 +17,36 @@ from __future__ import annotations
 import asyncio
 import math
 from dataclasses import replace
-from typing import Any, Awaitable, Callable
+from typing import Callable
 
 from . import clock
 from .agent import Command, MobilityAgent
 from .bounds import Bounds
-from .commands import as_positive, as_vec3
+from .cancellation import Canceller
+from .commands import as_vec3
 from .driver import Driver
-from .errors import ArrivalTimeout, CommandCancelled, CommandRejected, DriverError, HailError, LinkError, Reason
-from .gate import readiness
+from .errors import (ArrivalTimeout, CommandCancelled, CommandRejected, DriverError, HailError, LinkError, Reason,
+                     WaitTimeout)
+from .fence_guard import FenceGuard
+from .gate import Gate, readiness
+from .orders import Order, Orders
+from .slot import CommandSlot
 from .streams import Broadcast
 from .types import State, Telemetry, Vec3
 
 EventSink = Callable[[str, dict], None]
-FENCE_GUARD_LEAD_S = 0.2  # hold this long before a velocity command would cross the fence
+CONNECT_GRACE_S = 1.0
 
 
 def _no_events(kind: str, record: dict) -> None:
     pass
 
 
-CONNECT_GRACE_S = 1.0
-
-
 class Vehicle:
     def __init__(
         self,
         driver: Driver,
-        frame: Any = None,
+        frame=None,
         bounds: Bounds = Bounds(),
         max_telemetry_age_s: float = 1.0,
         on_event: EventSink | None = None,
@@ -52,22 +57,22 @@ class Vehicle:
         self.bounds = bounds
         self.max_telemetry_age_s = max_telemetry_age_s
         self._emit = on_event or _no_events
+        # An event stream says whether anyone listens; a plain callback always does.
+        self._listening = getattr(on_event, "listening", None) or (lambda: on_event is not None)
         self._tel: Telemetry | None = None
-        self._autonomy = False
-        self._gate_epoch = 0  # bumped whenever the gate closes
-        self._gate_cause: tuple[Reason, str] = (Reason.NOT_AUTONOMOUS, "")
-        self._target: Vec3 | None = None
-        self._pending: set[asyncio.Task] = set()  # tasks awaiting an algorithm command
-        self._gate_cancelled: set[asyncio.Task] = set()  # of those, the ones the gate cancelled
-        self._background: set[asyncio.Task] = set()
+        self.target: Vec3 | None = None  # the accepted goto's target
+        self._canceller = Canceller()
+        self.gate = Gate(self._canceller, self._gate_changed)
+        self._slot = CommandSlot(self._canceller)
+        self.orders = Orders(self)
+        self.fence_guard = FenceGuard(self)
+        self._background: set[asyncio.Task] = set()  # safety holds; awaited at close
         self._states: Broadcast[State] = Broadcast()
-        self._autonomy_changed: asyncio.Event | None = None
         self._pump_task: asyncio.Task | None = None
         self._watchdog: asyncio.TimerHandle | None = None
-        self._fence_guard: asyncio.TimerHandle | None = None
         self._samples = False  # does the driver compute exact state on demand?
         self._state_cache: tuple | None = None  # (telemetry, time, target, autonomy, State)
-        self.counts = {"accepted": 0, "rejected": 0}
+        self.counts = {"accepted": 0, "rejected": 0, "cancelled": 0}
         self.agent = MobilityAgent(self)
 
     # -- lifecycle ---------------------------------------------------------
@@ -88,17 +93,14 @@ class Vehicle:
             raise LinkError(f"{self.id}: connected, but no telemetry within {timeout_s:g} s") from exc
 
     async def close(self) -> None:
-        self._autonomy = False
         # Pending algorithm commands end in CommandCancelled, not a bare CancelledError.
-        self._gate_epoch += 1
-        self._gate_cause = (Reason.LINK_LOST, "vehicle closed")
-        self._cancel_pending()
-        self._signal_autonomy()
-        for h in (self._watchdog, self._fence_guard):
-            if h is not None:
-                h.cancel()
-        for task in list(self._background):
+        self.gate.shut(Reason.LINK_LOST, "vehicle closed")
+        if self._watchdog is not None:
+            self._watchdog.cancel()
+        self.fence_guard.cancel()
+        for task in self._background:
             task.cancel()
+        await asyncio.gather(*self._background, return_exceptions=True)
         if self._pump_task is not None:
             self._pump_task.cancel()
             await asyncio.gather(self._pump_task, return_exceptions=True)
@@ -108,16 +110,17 @@ class Vehicle:
 
     # -- state ---------------------------------------------------------------
     def _make_state(self, tel: Telemetry | None, now_s: float) -> State:
+        autonomy = self.gate.on
         if tel is None:
             return State(self.id, now_s, Vec3(math.nan, math.nan, math.nan), Vec3(), 0.0, False, False, False,
-                         False, None, "", False, False, "no telemetry received", self._target, False, math.inf,
+                         False, None, "", autonomy, False, "no telemetry received", self.target, False, math.inf,
                          self.frame)
         age_s = now_s - tel.time_s
         reason, detail = readiness(tel, age_s, self.max_telemetry_age_s)
         return State(
             self.id, now_s, tel.position, tel.velocity, tel.yaw_deg, tel.armed, tel.in_air, tel.connected,
-            tel.position_known, tel.battery_fraction, tel.mode, self._autonomy, reason is None, detail,
-            self._target, reason is not Reason.LINK_LOST, age_s, self.frame,
+            tel.position_known, tel.battery_fraction, tel.mode, autonomy, reason is None, detail,
+            self.target, reason is not Reason.LINK_LOST, age_s, self.frame,
         )
 
     def _telemetry_now(self) -> Telemetry | None:
@@ -131,14 +134,24 @@ class Vehicle:
         tel = self._telemetry_now()
         return tel.position if tel is not None else Vec3(math.nan, math.nan, math.nan)
 
+    def known_position(self) -> Vec3 | None:
+        """The current position, or None while it is unknown (what the bounds check a path from)."""
+        tel = self._telemetry_now() if self._tel is not None and self._tel.position_known else None
+        return tel.position if tel is not None else None
+
+    @property
+    def telemetry(self) -> Telemetry | None:
+        """The latest sample the driver reported (None before the first)."""
+        return self._tel
+
     @property
     def state(self) -> State:
         tel, now_s = self._telemetry_now(), clock.now()
         c = self._state_cache  # algorithms read state several times per instant
-        if c is not None and c[0] is tel and c[1] == now_s and c[2] is self._target and c[3] == self._autonomy:
+        if c is not None and c[0] is tel and c[1] == now_s and c[2] is self.target and c[3] == self.gate.on:
             return c[4]
         state = self._make_state(tel, now_s)
-        self._state_cache = (tel, now_s, self._target, self._autonomy, state)
+        self._state_cache = (tel, now_s, self.target, self.gate.on, state)
         return state
 
     def states(self):
@@ -156,7 +169,7 @@ class Vehicle:
 
     @property
     def autonomy(self) -> bool:
-        return self._autonomy
+        return self.gate.on
 
     async def _pump(self) -> None:
         try:
@@ -174,10 +187,10 @@ class Vehicle:
 
     def _on_telemetry(self, tel: Telemetry) -> None:
         self._tel = tel
-        if self._states.subscribers or self._emit is not _no_events:  # a State only for someone to see
+        if self._states.subscribers or self._listening():  # a State only for someone to see
             now_s = clock.now()
             state = self._make_state(tel, now_s)
-            self._state_cache = (tel, now_s, self._target, self._autonomy, state)
+            self._state_cache = (tel, now_s, self.target, self.gate.on, state)
             self._states.publish(state)
             self._emit("state", {"vehicle": self.id, "state": state})
         if not self._samples:
@@ -186,15 +199,16 @@ class Vehicle:
             self._watchdog = asyncio.get_running_loop().call_later(
                 self.max_telemetry_age_s * 1.001, self._check_readiness
             )
-        if self._autonomy:
+        if self.gate.on:
             reason, detail = readiness(tel, clock.now() - tel.time_s, self.max_telemetry_age_s)
             if reason is not None:
                 self._close_gate(reason, detail)
 
     def _check_readiness(self) -> None:
-        reason, detail = self.readiness()
-        if reason is not None and self._autonomy:
-            self._close_gate(reason, detail)
+        if self.gate.on:
+            reason, detail = self.readiness()
+            if reason is not None:
+                self._close_gate(reason, detail)
 
     # -- the gate --------------------------------------------------------------
     def set_autonomy(self, on: bool) -> None:
@@ -206,59 +220,49 @@ class Vehicle:
         if reason is not None:
             self._log_command("operator", "set_autonomy", False, reason, detail)
             raise CommandRejected(reason, detail, "set_autonomy")
-        if not self._autonomy:
-            self._autonomy = True
-            self._emit("event", {"vehicle": self.id, "event": "autonomy_on", "detail": ""})
-            self._signal_autonomy()
-
-    def _signal_autonomy(self) -> None:
-        if self._autonomy_changed is not None:
-            self._autonomy_changed.set()
-            self._autonomy_changed = None
+        self.gate.open()
 
     async def wait_autonomy(self, on: bool = True, timeout_s: float | None = None) -> None:
-        async with clock.timeout(timeout_s):
-            while self._autonomy != on:
-                if self._autonomy_changed is None:
-                    self._autonomy_changed = asyncio.Event()
-                await self._autonomy_changed.wait()
+        await self.gate.wait(on, timeout_s)
+
+    def _gate_changed(self, on: bool, cause: Reason | None, detail: str) -> None:
+        self._emit("event", {"vehicle": self.id, "event": "autonomy_on" if on else "autonomy_off",
+                             "detail": f"{cause.value}: {detail}" if cause is not None else ""})
 
     def _close_gate(self, cause: Reason, detail: str, hold: bool = True) -> None:
-        if not self._autonomy:
+        if not self.gate.on:
             return
-        self._autonomy = False
-        self._gate_epoch += 1
-        self._gate_cause = (cause, detail)
-        self._emit("event", {"vehicle": self.id, "event": "autonomy_off", "detail": f"{cause.value}: {detail}"})
-        if hold:  # scheduled first, so the hold is sent before any cancelled command resumes
-            self._spawn(self._hold_quietly(f"gate closed: {detail}"))
-        self._cancel_pending()
-        self._signal_autonomy()
+        if hold:  # first, so that the hold goes out before cancelled algorithm code resumes
+            self._hold_in_background(f"gate closed: {detail}", cancel_running=False)
+        self.gate.close(cause, detail)  # cancels the pending commands, with the gate's cause
 
-    def _cancel_pending(self) -> None:
-        current = asyncio.current_task()
-        for task in self._pending:
-            if task is not current and not task.done():  # the current one notices the epoch change itself
-                self._gate_cancelled.add(task)
-                task.cancel()
-        self._pending.clear()
+    def safety_hold(self, event: str, detail: str) -> None:
+        """Hold now on the SDK's own initiative (the fence guard), logged as ``event``."""
+        self._emit("event", {"vehicle": self.id, "event": event, "detail": detail})
+        self._hold_in_background(event)
 
-    def _spawn(self, coro) -> None:
-        task = asyncio.get_running_loop().create_task(coro)
+    def _hold_in_background(self, why: str, cancel_running: bool = True) -> None:
+        if "hold" not in self.driver.capabilities:
+            return
+        # The ticket is taken now, so that a command the caller sends next (a land) comes after it.
+        ticket = self._slot.take("hold", cancel_running=cancel_running)
+        task = asyncio.get_running_loop().create_task(self._hold_quietly(ticket, why), name=f"hail-hold-{self.id}")
         self._background.add(task)
         task.add_done_callback(self._background.discard)
+        task.add_done_callback(lambda _: self._slot.release(ticket))  # if it ended before its turn
 
-    async def _hold_quietly(self, why: str) -> None:
+    async def _hold_quietly(self, ticket: int, why: str) -> None:
         try:
-            await self._dispatch("operator", "hold", self.driver.hold())
-            self._target = None
+            await self._dispatch("operator", self.orders.hold(), ticket)
+        except CommandCancelled:
+            pass  # a newer command took over: it decides what the vehicle does
         except HailError as exc:
             self._emit("event", {"vehicle": self.id, "event": "hold_failed", "detail": f"{why}; {exc}"})
 
     # -- dispatch ------------------------------------------------------------------
     def _log_command(self, path: str, command: str, accepted: bool, reason: Reason | None, detail: str,
                      args: dict | None = None) -> None:
-        self.counts["accepted" if accepted else "rejected"] += 1
+        self.counts["accepted" if accepted else "cancelled" if reason is Reason.CANCELLED else "rejected"] += 1
         self._emit("command", {"vehicle": self.id, "path": path, "command": command, "accepted": accepted,
                                "reason": reason.value if reason else None, "detail": detail, **(args or {})})
 
@@ -266,195 +270,83 @@ class Vehicle:
         self._log_command(path, exc.command, False, exc.reason, exc.detail, args)
         return exc
 
-    async def _dispatch(self, path: str, command: str, call: Awaitable, args: dict | None = None) -> None:
-        """Send one driver call; translate failures at this boundary."""
+    async def _dispatch(self, path: str, order: Order, ticket: int | None = None) -> None:
+        """Carry out one order in its turn; translate failures at this boundary."""
+        command = order.command
+        if ticket is None:
+            ticket = self._slot.take(command, order.motion)
         try:
-            await call
+            await self._canceller.guard(command, self._slot.run(ticket, command, order.call, order.motion))
         except CommandRejected as exc:
             exc.command = exc.command or command
-            raise self._reject(path, exc, args) from None
+            raise self._reject(path, exc, order.args) from None
         except LinkError as exc:
-            raise self._reject(path, CommandRejected(Reason.LINK_LOST, str(exc), command), args) from exc
+            raise self._reject(path, CommandRejected(Reason.LINK_LOST, str(exc), command), order.args) from exc
         except DriverError as exc:
-            raise self._reject(path, CommandRejected(Reason.VEHICLE_REJECTED, str(exc), command), args) from exc
-        except HailError:
+            raise self._reject(path, CommandRejected(Reason.VEHICLE_REJECTED, str(exc), command),
+                               order.args) from exc
+        except (HailError, asyncio.CancelledError):
             raise
         except Exception as exc:  # a driver bug: surface it, in our tree
             raise DriverError(f"{self.id}: driver '{self.driver.name}' failed in {command}: {exc!r}") from exc
-        self._log_command(path, command, True, None, "", args)
+        self._log_command(path, command, True, None, "", order.args)
 
-    def _check_gate(self, command: str) -> None:
-        if not self._autonomy:
-            cause, why = self._gate_cause  # what closed the gate last: says why an algorithm is shut out
-            detail = "Autonomy Mode is off" + (f" ({cause.value}: {why})" if cause is not Reason.NOT_AUTONOMOUS
-                                               else f" ({why})" if why else "")
-            raise CommandRejected(Reason.NOT_AUTONOMOUS, detail, command)
-        reason, detail = self.readiness()
-        if reason is not None:
-            raise CommandRejected(reason, detail, command)
-
-    def _check_capability(self, command: str, capability: str) -> None:
-        if capability not in self.driver.capabilities:
-            raise CommandRejected(Reason.UNSUPPORTED, f"driver '{self.driver.name}' cannot {capability}", command)
-
-    async def _run_algorithm(self, command: str, build: Callable[[], tuple[Awaitable, dict]]):
-        """Gate, checks and bounds, then the driver call as a cancellable pending command."""
+    async def run_algorithm(self, command: str, build: Callable[[], Order]) -> None:
+        """The algorithm path: gate, checks and bounds, then the order as a pending command."""
         try:
-            self._check_gate(command)
-            call, args = build()
+            refusal = self.gate.refusal(command)
+            if refusal is not None:
+                raise refusal
+            reason, detail = self.readiness()
+            if reason is not None:
+                raise CommandRejected(reason, detail, command)
+            order = build()
         except CommandRejected as exc:
             raise self._reject("algorithm", exc) from None
-        return await self._pending_call(command, self._dispatch("algorithm", command, call, args))
-
-    async def _pending_call(self, command: str, coro: Awaitable):
-        """Await ``coro`` in the calling task, registered as pending: closing the gate
-        cancels that task and this turns the cancellation into ``CommandCancelled``.
-        (No extra task per command: this sits on every algorithm command's path.)"""
-        task = asyncio.current_task()
-        assert task is not None
-        epoch = self._gate_epoch
-        self._pending.add(task)
-        try:
-            result = await coro
-        except asyncio.CancelledError:
-            if task in self._gate_cancelled:
-                self._gate_cancelled.discard(task)
-                if task.uncancel() == 0:  # nobody else wants this task cancelled
-                    cause, detail = self._gate_cause
-                    raise CommandCancelled(detail, command, cause) from None
-            raise
-        finally:
-            self._pending.discard(task)
-        if self._gate_epoch != epoch:  # the gate closed while the call ran without suspending
-            cause, detail = self._gate_cause
-            raise CommandCancelled(detail, command, cause)
-        return result
-
-    # -- command builders (checks + bounds; shared by both paths) -------------------
-    def _build_goto(self, point, speed_m_s) -> tuple[Awaitable, dict]:
-        target = as_vec3(point, "point", "goto")
-        if speed_m_s is None:
-            speed_m_s = self.bounds.limits.max_speed_m_s
-            if not math.isfinite(speed_m_s):
-                raise CommandRejected(Reason.INVALID, "speed_m_s is required when no speed limit is set", "goto")
-        speed = as_positive(speed_m_s, "speed_m_s", "goto")
-        self._check_capability("goto", "goto")
-        # the position a State would report, without building the whole State
-        here = self._telemetry_now().position if self._tel is not None and self._tel.position_known else None
-        target, speed = self.bounds.check_goto(here, target, speed)
-        return self._goto_call(target, speed), {"target": list(target), "speed_m_s": speed}
-
-    async def _goto_call(self, target: Vec3, speed: float) -> None:
-        self._cancel_fence_guard()
-        await self.driver.goto(target, speed)
-        self._target = target
-
-    def _build_velocity(self, velocity) -> tuple[Awaitable, dict]:
-        v = as_vec3(velocity, "velocity", "set_velocity")
-        self._check_capability("set_velocity", "velocity")
-        v = self.bounds.check_velocity(v)
-        return self._velocity_call(v), {"velocity": list(v)}
-
-    async def _velocity_call(self, v: Vec3) -> None:
-        self._cancel_fence_guard()
-        await self.driver.set_velocity(v)
-        self._target = None
-        fence = self.bounds.geofence
-        if fence is not None and v.norm() > 0:
-            # Dead-reckon from the last sample: periodic telemetry can be up to a period old.
-            s = self.state
-            here = s.position + s.velocity.scale(s.age_s) if s.age_s > 0 else s.position
-            inside_s = fence.exit_time_s(here, v)
-            if math.isfinite(inside_s):
-                lead_s = FENCE_GUARD_LEAD_S + 0.5 * self.driver.stopping_time_s(v.norm())  # room to brake
-                delay = max(0.0, inside_s - lead_s)
-                self._fence_guard = asyncio.get_running_loop().call_later(delay, self._on_fence_guard)
-
-    def _cancel_fence_guard(self) -> None:
-        if self._fence_guard is not None:
-            self._fence_guard.cancel()
-            self._fence_guard = None
-
-    def _on_fence_guard(self) -> None:
-        self._fence_guard = None
-        self._emit("event", {"vehicle": self.id, "event": "fence_guard_hold",
-                             "detail": "velocity command would leave the geofence"})
-        self._spawn(self._hold_quietly("fence guard"))
-
-    def _build_hold(self) -> tuple[Awaitable, dict]:
-        self._check_capability("hold", "hold")
-        return self._hold_call(), {}
-
-    async def _hold_call(self) -> None:
-        self._cancel_fence_guard()
-        await self.driver.hold()
-        self._target = None
-
-    def _build_takeoff(self, altitude_m) -> tuple[Awaitable, dict]:
-        alt = as_positive(altitude_m, "altitude_m", "takeoff")
-        self._check_capability("takeoff", "takeoff")
-        fence = self.bounds.geofence
-        if fence is not None and not fence.altitude_min_m <= alt <= fence.altitude_max_m:
-            raise CommandRejected(Reason.OUT_OF_BOUNDS, f"altitude {alt:g} m outside the geofence band "
-                                  f"[{fence.altitude_min_m:g}, {fence.altitude_max_m:g}] m", "takeoff")
-        return self._takeoff_call(alt), {"altitude_m": alt}
-
-    async def _takeoff_call(self, alt: float) -> None:
-        self._cancel_fence_guard()  # a climb supersedes the velocity command the guard was for
-        await self.driver.takeoff(alt)
-
-    def _build_land(self) -> tuple[Awaitable, dict]:
-        self._check_capability("land", "land")
-        return self._land_call(), {}
-
-    async def _land_call(self) -> None:
-        self._cancel_fence_guard()
-        await self.driver.land()
-        self._target = None
+        await self.gate.pending(command, self._dispatch("algorithm", order))
 
     # -- operator path -------------------------------------------------------------
-    async def _operator(self, command: str, build: Callable[[], tuple[Awaitable, dict]], takeover: bool = True):
+    async def _operator(self, build: Callable[[], Order], takeover: bool = True) -> None:
         try:
-            call, args = build()
+            order = build()
         except CommandRejected as exc:
             raise self._reject("operator", exc) from None
-        took_over = takeover and self._autonomy
+        took_over = takeover and self.gate.on
         if takeover:
-            # No hold of its own: it would land after, and cancel, the operator's command.
-            self._close_gate(Reason.NOT_AUTONOMOUS, f"operator command {command}", hold=False)
+            # No hold of its own: the operator's command is what the vehicle does next.
+            self._close_gate(Reason.NOT_AUTONOMOUS, f"operator command {order.command}", hold=False)
         try:
-            await self._dispatch("operator", command, call, args)
+            await self._dispatch("operator", order)
+        except CommandCancelled:
+            raise  # superseded: the newer command decides
         except HailError:
             if took_over:  # the operator's command failed: leave the vehicle holding, as a closed gate does
-                self._spawn(self._hold_quietly(f"operator command {command} failed"))
+                self._hold_in_background(f"operator command {order.command} failed")
             raise
 
     async def arm(self) -> None:
-        def build():
-            self._check_capability("arm", "arm")
-            return self.driver.arm(), {}
-
-        await self._operator("arm", build, takeover=False)
+        await self._operator(self.orders.arm, takeover=False)
 
     async def takeoff(self, altitude_m: float) -> None:
-        await self._operator("takeoff", lambda: self._build_takeoff(altitude_m))
+        await self._operator(lambda: self.orders.takeoff(altitude_m))
 
     async def land(self) -> None:
-        await self._operator("land", self._build_land)
+        await self._operator(self.orders.land)
 
     async def goto(self, point, speed_m_s: float | None = None) -> Command:
-        await self._operator("goto", lambda: self._build_goto(point, speed_m_s))
-        return Command(self, "goto", self._target, clock.now())
+        await self._operator(lambda: self.orders.goto(point, speed_m_s))
+        return Command(self.agent, "goto", self.target, clock.now())
 
     async def set_velocity(self, velocity) -> None:
-        await self._operator("set_velocity", lambda: self._build_velocity(velocity))
+        await self._operator(lambda: self.orders.set_velocity(velocity))
 
     async def hold(self) -> None:
-        await self._operator("hold", self._build_hold)
+        await self._operator(self.orders.hold)
 
-    # -- arrival -------------------------------------------------------------------
+    # -- waiting -------------------------------------------------------------------
     async def wait_until(self, predicate: Callable[[State], bool], timeout_s: float | None = None) -> State:
-        """The first state (current or future) for which ``predicate`` holds."""
+        """The first state (current or future) for which ``predicate`` holds; ``WaitTimeout`` after
+        ``timeout_s``, ``LinkError`` if telemetry ends first."""
         sub = self._states.subscribe()
         try:
             async with clock.timeout(timeout_s):
@@ -469,11 +361,11 @@ class Vehicle:
             sub.close()
 
     async def arrived(self, target=None, tolerance_m: float = 0.5, timeout_s: float | None = None) -> State:
-        goal = as_vec3(target, "target", "arrived") if target is not None else self._target
+        goal = as_vec3(target, "target", "arrived") if target is not None else self.target
         if goal is None:
             raise CommandRejected(Reason.INVALID, "no target to arrive at", "arrived")
         try:
             return await self.wait_until(lambda s: s.position.dist(goal) <= tolerance_m, timeout_s)
-        except TimeoutError:
+        except WaitTimeout:
             raise ArrivalTimeout(f"{self.id} did not reach {tuple(round(c, 2) for c in goal)} "
                                  f"within {timeout_s:g} s") from None

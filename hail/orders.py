@@ -1,0 +1,98 @@
+"""What each command checks and what it sends, shared by the algorithm and operator paths.
+
+Building an order checks its arguments (``INVALID``), the driver's capability
+(``UNSUPPORTED``) and the bounds (``SPEED_LIMIT``, ``OUT_OF_BOUNDS``), raising
+``CommandRejected`` before anything reaches the driver. The order's ``call`` is the
+driver call plus the bookkeeping that follows its acceptance.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Awaitable, NamedTuple
+
+from .commands import as_positive, as_vec3
+from .errors import CommandRejected, Reason
+from .types import Vec3
+
+
+class Order(NamedTuple):
+    command: str
+    call: Awaitable[None]
+    args: dict
+    motion: bool = True  # supersedes the motion command in flight (hail.slot)
+
+
+class Orders:
+    __slots__ = ("_v",)
+
+    def __init__(self, vehicle: Any):  # a hail.vehicle.Vehicle, which owns this (no import: no circle)
+        self._v = vehicle
+
+    def _capable(self, command: str, capability: str) -> None:
+        driver = self._v.driver
+        if capability not in driver.capabilities:
+            raise CommandRejected(Reason.UNSUPPORTED, f"driver '{driver.name}' cannot {capability}", command)
+
+    def arm(self) -> Order:
+        self._capable("arm", "arm")
+        return Order("arm", self._v.driver.arm(), {}, motion=False)
+
+    def goto(self, point, speed_m_s) -> Order:
+        v = self._v
+        target = as_vec3(point, "point", "goto")
+        if speed_m_s is None:
+            speed_m_s = v.bounds.limits.max_speed_m_s
+            if not math.isfinite(speed_m_s):
+                raise CommandRejected(Reason.INVALID, "speed_m_s is required when no speed limit is set", "goto")
+        speed = as_positive(speed_m_s, "speed_m_s", "goto")
+        self._capable("goto", "goto")
+        target, speed = v.bounds.check_goto(v.known_position(), target, speed)
+        return Order("goto", self._goto(target, speed), {"target": list(target), "speed_m_s": speed})
+
+    async def _goto(self, target: Vec3, speed: float) -> None:
+        v = self._v
+        v.fence_guard.cancel()
+        await v.driver.goto(target, speed)
+        v.target = target
+
+    def set_velocity(self, velocity) -> Order:
+        vel = as_vec3(velocity, "velocity", "set_velocity")
+        self._capable("set_velocity", "velocity")
+        vel = self._v.bounds.check_velocity(vel)
+        return Order("set_velocity", self._velocity(vel), {"velocity": list(vel)})
+
+    async def _velocity(self, vel: Vec3) -> None:
+        v = self._v
+        v.fence_guard.cancel()
+        await v.driver.set_velocity(vel)
+        v.target = None
+        v.fence_guard.watch(vel)
+
+    def hold(self) -> Order:
+        self._capable("hold", "hold")
+        return Order("hold", self._stop(self._v.driver.hold), {})
+
+    def land(self) -> Order:
+        self._capable("land", "land")
+        return Order("land", self._stop(self._v.driver.land), {})
+
+    async def _stop(self, send) -> None:
+        v = self._v
+        v.fence_guard.cancel()
+        await send()
+        v.target = None
+
+    def takeoff(self, altitude_m) -> Order:
+        alt = as_positive(altitude_m, "altitude_m", "takeoff")
+        self._capable("takeoff", "takeoff")
+        fence = self._v.bounds.geofence
+        if fence is not None and not fence.altitude_min_m <= alt <= fence.altitude_max_m:
+            raise CommandRejected(Reason.OUT_OF_BOUNDS, f"altitude {alt:g} m outside the geofence band "
+                                  f"[{fence.altitude_min_m:g}, {fence.altitude_max_m:g}] m", "takeoff")
+        return Order("takeoff", self._takeoff(alt), {"altitude_m": alt})
+
+    async def _takeoff(self, alt: float) -> None:
+        v = self._v
+        v.fence_guard.cancel()  # a climb supersedes the velocity command the guard was for
+        await v.driver.takeoff(alt)
