@@ -10,43 +10,12 @@ import functools
 import math
 from dataclasses import dataclass
 
+from . import geometry
 from .errors import CommandRejected, Reason
+from .geometry import orient as _orient
 from .types import Vec3
 
-
-def _point_in_polygon(x: float, y: float, poly: tuple[tuple[float, float], ...]) -> bool:
-    """Even-odd ray casting; points on an edge count as inside."""
-    inside = False
-    n = len(poly)
-    for i in range(n):
-        x1, y1 = poly[i]
-        x2, y2 = poly[(i + 1) % n]
-        if _on_segment(x, y, x1, y1, x2, y2):
-            return True
-        if (y1 > y) != (y2 > y):
-            x_cross = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
-            if x < x_cross:
-                inside = not inside
-    return inside
-
-
-def _on_segment(px, py, x1, y1, x2, y2, eps=1e-9) -> bool:
-    # The cheap bounding-box test first: most edges fail it, and skip the hypot.
-    if not (min(x1, x2) - eps <= px <= max(x1, x2) + eps and min(y1, y2) - eps <= py <= max(y1, y2) + eps):
-        return False
-    cross = (x2 - x1) * (py - y1) - (y2 - y1) * (px - x1)
-    return not abs(cross) > eps * max(1.0, math.hypot(x2 - x1, y2 - y1))
-
-
-def _orient(p, q, r):
-    return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
-
-
-def _segments_cross(a, b, c, d) -> bool:
-    """True when segment ab properly crosses segment cd (touching does not count)."""
-    if not _orient(a, b, c) * _orient(a, b, d) < 0:
-        return False
-    return _orient(c, d, a) * _orient(c, d, b) < 0
+_point_in_polygon = geometry.contains
 
 
 def _pieces_inside(a, b, poly) -> bool:
@@ -67,15 +36,8 @@ def _pieces_inside(a, b, poly) -> bool:
             ss.add((wx * dx + wy * dy) / ll)
             ss.add(((x2 - a[0]) * dx + (y2 - a[1]) * dy) / ll)
     ts = sorted(s for s in ss if 0.0 <= s <= 1.0)
-    return all(_point_in_polygon(a[0] + dx * (s0 + s1) / 2, a[1] + dy * (s0 + s1) / 2, poly)
+    return all(_point_in_polygon(poly, (a[0] + dx * (s0 + s1) / 2, a[1] + dy * (s0 + s1) / 2))
                for s0, s1 in zip(ts, ts[1:]))
-
-
-def _closest_on_segment(px, py, x1, y1, x2, y2) -> tuple[float, float]:
-    dx, dy = x2 - x1, y2 - y1
-    length2 = dx * dx + dy * dy
-    t = 0.0 if length2 == 0 else max(0.0, min(1.0, ((px - x1) * dx + (py - y1) * dy) / length2))
-    return x1 + t * dx, y1 + t * dy
 
 
 @dataclass(frozen=True)
@@ -86,9 +48,24 @@ class Geofence:
     altitude_min_m: float = -math.inf
     altitude_max_m: float = math.inf
 
+    def __post_init__(self):
+        # A degenerate or self-crossing polygon would contain everything, or the convex and the general
+        # containment tests would disagree: refuse it here, whoever builds the fence.
+        object.__setattr__(self, "polygon", geometry.check_polygon(self.polygon, "geofence polygon"))
+        lo, hi = self.altitude_min_m, self.altitude_max_m
+        if math.isnan(lo) or math.isnan(hi) or not lo < hi:
+            raise ValueError(f"geofence altitude band: altitude_min_m {lo:g} must be below altitude_max_m {hi:g}")
+
     @classmethod
     def from_geodetic(cls, frame, polygon_deg, altitude_min_m=-math.inf, altitude_max_m=math.inf) -> "Geofence":
-        """Polygon vertices as (lat, lon) degrees; converted to the frame's local plane."""
+        """Polygon vertices as (lat, lon) degrees; converted to the frame's local plane at the origin's altitude."""
+        # Simplicity is checked on the local plane (by the constructor): in degrees a fence across the
+        # antimeridian would look self-crossing. Degrees are checked here only for what projection hides.
+        for i, vertex in enumerate(polygon_deg):
+            lat, lon = vertex
+            if not (math.isfinite(lat) and math.isfinite(lon) and -90 <= lat <= 90 and -180 <= lon <= 180):
+                raise ValueError(f"geofence polygon: vertex {i} ({lat:g}, {lon:g}) is not a latitude and "
+                                 "longitude in degrees (expected finite, lat in [-90, 90], lon in [-180, 180])")
         alt = frame.origin.alt_m
         pts = tuple(frame.to_enu((lat, lon, alt))[:2] for lat, lon in polygon_deg)
         return cls(pts, altitude_min_m, altitude_max_m)
@@ -99,8 +76,7 @@ class Geofence:
         if not self.convex:
             return None
         poly, n = self.polygon, len(self.polygon)
-        area2 = sum(poly[i][0] * poly[(i + 1) % n][1] - poly[(i + 1) % n][0] * poly[i][1] for i in range(n))
-        sign = 1.0 if area2 >= 0 else -1.0
+        sign = 1.0 if geometry.signed_area(poly) >= 0 else -1.0
         edges = []
         for i in range(n):
             (x1, y1), (x2, y2) = poly[i], poly[(i + 1) % n]
@@ -113,7 +89,7 @@ class Geofence:
             return False
         edges = self._convex_edges
         if edges is None:
-            return _point_in_polygon(p[0], p[1], self.polygon)
+            return _point_in_polygon(self.polygon, p)
         x, y = p[0], p[1]
         for x1, y1, dx, dy, tol in edges:  # inside (or on) every edge's left side
             if dx * (y - y1) - dy * (x - x1) < -tol:
@@ -132,12 +108,7 @@ class Geofence:
     @functools.cached_property
     def convex(self) -> bool:
         """A convex fence holds every straight path between two points it holds."""
-        poly, n, signs = self.polygon, len(self.polygon), set()
-        for i in range(n):
-            cross = _orient(poly[i], poly[(i + 1) % n], poly[(i + 2) % n])
-            if cross:
-                signs.add(cross > 0)
-        return len(signs) <= 1
+        return geometry.is_convex(self.polygon)
 
     def _path_crosses_boundary(self, a, b) -> bool:
         if self.convex:  # callers have checked both ends are inside
@@ -163,13 +134,9 @@ class Geofence:
     def clip(self, p) -> Vec3:
         """The nearest point inside the fence (for configurations that ask for clipping)."""
         z = min(max(p[2], self.altitude_min_m), self.altitude_max_m)
-        if _point_in_polygon(p[0], p[1], self.polygon):
+        if _point_in_polygon(self.polygon, p):
             return Vec3(p[0], p[1], z)
-        n = len(self.polygon)
-        best = min(
-            (_closest_on_segment(p[0], p[1], *self.polygon[i], *self.polygon[(i + 1) % n]) for i in range(n)),
-            key=lambda q: (q[0] - p[0]) ** 2 + (q[1] - p[1]) ** 2,
-        )
+        best = geometry.closest_on_boundary(self.polygon, p)
         return Vec3(best[0], best[1], z)
 
     def exit_time_s(self, p, v) -> float:
@@ -196,7 +163,7 @@ class Geofence:
                     t_xy = min(t_xy, t)
             # The edge the vehicle sits on is skipped above (t = 0): on the boundary heading out, it leaves now.
             probe_s = t_xy / 2 if math.isfinite(t_xy) else 1.0
-            if not _point_in_polygon(p[0] + v[0] * probe_s, p[1] + v[1] * probe_s, self.polygon):
+            if not _point_in_polygon(self.polygon, (p[0] + v[0] * probe_s, p[1] + v[1] * probe_s)):
                 return 0.0
             t_exit = min(t_exit, t_xy)
         return max(0.0, t_exit)
@@ -217,18 +184,24 @@ class Bounds:
     geofence: Geofence | None = None
 
     def check_goto(self, origin, target: Vec3, speed_m_s: float) -> tuple[Vec3, float]:
-        """Return the (possibly clipped) target and speed, or raise ``CommandRejected``."""
+        """Return the (possibly clipped) target and speed, or raise ``CommandRejected``.
+
+        ``origin`` is where the straight path starts (None when unknown: then neither the path
+        nor the vertical part of the speed can be checked, only the target and the speed).
+        """
         lim = self.limits
+        fence = self.geofence
+        if lim.clip and fence is not None and not fence.contains(target):
+            target = fence.clip(target)
         if speed_m_s > lim.max_speed_m_s:
             if not lim.clip:
                 raise CommandRejected(
                     Reason.SPEED_LIMIT, f"speed {speed_m_s:g} m/s above limit {lim.max_speed_m_s:g} m/s", "goto"
                 )
             speed_m_s = lim.max_speed_m_s
-        fence = self.geofence
+        if origin is not None:
+            speed_m_s = self._check_climb(origin, target, speed_m_s)
         if fence is not None:
-            if lim.clip and not fence.contains(target):
-                target = fence.clip(target)
             if not fence.contains(target):
                 raise CommandRejected(Reason.OUT_OF_BOUNDS, f"target {_fmt(target)} outside the geofence", "goto")
             # target is inside (checked above), so this is contains_path without re-testing the ends
@@ -236,17 +209,34 @@ class Bounds:
                 raise CommandRejected(Reason.OUT_OF_BOUNDS, f"path to {_fmt(target)} leaves the geofence", "goto")
         return target, speed_m_s
 
+    def _check_climb(self, origin, target, speed_m_s: float) -> float:
+        """The speed whose vertical part along the straight path respects the vertical limit."""
+        lim = self.limits
+        dz = abs(target[2] - origin[2])
+        distance_m = math.hypot(target[0] - origin[0], target[1] - origin[1], target[2] - origin[2])
+        if dz == 0 or not math.isfinite(lim.max_vertical_speed_m_s):
+            return speed_m_s
+        vertical_m_s = speed_m_s * (dz / distance_m)
+        if vertical_m_s <= lim.max_vertical_speed_m_s:
+            return speed_m_s
+        if not lim.clip:
+            raise CommandRejected(
+                Reason.SPEED_LIMIT,
+                f"vertical speed {vertical_m_s:g} m/s above limit {lim.max_vertical_speed_m_s:g} m/s "
+                f"(speed {speed_m_s:g} m/s, {dz:.2f} m up or down over {distance_m:.2f} m)",
+                "goto",
+            )
+        return lim.max_vertical_speed_m_s * (distance_m / dz)
+
     def check_velocity(self, v: Vec3) -> Vec3:
         lim = self.limits
         speed = v.norm()
         if speed > lim.max_speed_m_s or abs(v[2]) > lim.max_vertical_speed_m_s:
             if not lim.clip:
-                raise CommandRejected(
-                    Reason.SPEED_LIMIT,
-                    f"velocity {_fmt(v)} m/s above limit {lim.max_speed_m_s:g} m/s "
-                    f"(vertical {lim.max_vertical_speed_m_s:g})",
-                    "set_velocity",
-                )
+                detail = (f"vertical speed {abs(v[2]):g} m/s above limit {lim.max_vertical_speed_m_s:g} m/s"
+                          if abs(v[2]) > lim.max_vertical_speed_m_s
+                          else f"speed {speed:g} m/s above limit {lim.max_speed_m_s:g} m/s")
+                raise CommandRejected(Reason.SPEED_LIMIT, f"velocity {_fmt(v)} m/s: {detail}", "set_velocity")
             vz = max(-lim.max_vertical_speed_m_s, min(lim.max_vertical_speed_m_s, v[2]))
             v = Vec3(v[0], v[1], vz)
             k = min(1.0, lim.max_speed_m_s / v.norm()) if v.norm() > 0 else 1.0

@@ -263,3 +263,104 @@ def test_velocity_limits():
     out = c.check_velocity(Vec3(8, 0, -6))
     assert out.norm() == pytest.approx(5.0) and abs(out.z) <= 2.0 + 1e-12 and out.x > 0 and out.z < 0
     assert Bounds().check_velocity(Vec3(1e3, 0, 1e3)) == Vec3(1e3, 0, 1e3)  # no limits configured
+
+
+# -- the vertical part of a goto -------------------------------------------------------
+
+
+def test_a_straight_climb_above_the_vertical_limit_is_rejected():
+    b = Bounds(Limits(max_speed_m_s=10.0, max_vertical_speed_m_s=1.0), BOX)
+    for target in [Vec3(0, 0, 20), Vec3(0, 0, 0)]:  # up and down
+        with pytest.raises(CommandRejected) as info:
+            b.check_goto(Vec3(0, 0, 10), target, 5.0)
+        assert info.value.reason is Reason.SPEED_LIMIT
+        assert "vertical speed 5 m/s above limit 1 m/s" in info.value.detail
+    assert b.check_goto(Vec3(0, 0, 10), Vec3(0, 0, 20), 1.0) == (Vec3(0, 0, 20), 1.0)
+
+
+def test_the_vertical_part_of_a_slanted_goto_is_what_counts():
+    b = Bounds(Limits(max_vertical_speed_m_s=1.0))
+    here, there = Vec3(0, 0, 10), Vec3(30, 0, 20)  # 10 m up over 31.6 m: vertical part 0.316 of the speed
+    assert b.check_goto(here, there, 3.0) == (there, 3.0)
+    with pytest.raises(CommandRejected) as info:
+        b.check_goto(here, there, 4.0)
+    assert info.value.reason is Reason.SPEED_LIMIT and "vertical speed 1.26491 m/s" in info.value.detail
+    assert b.check_goto(here, Vec3(30, 0, 10), 50.0) == (Vec3(30, 0, 10), 50.0)  # level: no vertical part
+
+
+def test_clipping_slows_a_climb_to_the_vertical_limit():
+    b = Bounds(Limits(max_speed_m_s=10.0, max_vertical_speed_m_s=1.0, clip=True), BOX)
+    target, speed = b.check_goto(Vec3(0, 0, 10), Vec3(0, 0, 20), 5.0)
+    assert target == Vec3(0, 0, 20) and speed == pytest.approx(1.0)
+    target, speed = b.check_goto(Vec3(0, 0, 10), Vec3(30, 0, 20), 5.0)
+    assert speed == pytest.approx(math.sqrt(1000) / 10)  # vertical part exactly 1 m/s
+    # The fence clips the target first; the speed follows the path actually flown (to z = 30).
+    target, speed = b.check_goto(Vec3(0, 0, 10), Vec3(0, 0, 80), 5.0)
+    assert target == Vec3(0, 0, 30) and speed == pytest.approx(1.0)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.tuples(st.floats(-10, 50), st.floats(-10, 40), st.floats(-1, 30)),
+       st.tuples(st.floats(-10, 50), st.floats(-10, 40), st.floats(-1, 30)), st.floats(0.1, 20))
+def test_an_accepted_goto_never_climbs_faster_than_the_limit(a, b, speed):
+    limit = 1.5
+    for clip in (False, True):
+        bounds = Bounds(Limits(max_speed_m_s=8.0, max_vertical_speed_m_s=limit, clip=clip), BOX)
+        try:
+            target, out = bounds.check_goto(Vec3(*a), Vec3(*b), speed)
+        except CommandRejected as exc:
+            assert not clip and exc.reason is Reason.SPEED_LIMIT
+            continue
+        distance = Vec3(*a).dist(target)
+        if distance > 0:
+            assert out * abs(target.z - a[2]) / distance <= limit * (1 + 1e-9)
+            assert out <= 8.0
+
+
+# -- which polygons make a fence ---------------------------------------------------------
+
+PENTAGRAM = tuple((10 * math.cos(math.pi / 2 + k * 4 * math.pi / 5), 10 * math.sin(math.pi / 2 + k * 4 * math.pi / 5))
+                  for k in range(5))
+
+
+@pytest.mark.parametrize("polygon, rule", [
+    (PENTAGRAM, "edges 0-1 and 2-3 cross (expected a simple polygon"),
+    (((0, 0), (0, 0), (0, 0)), "vertices 0 and 1 are the same point"),
+    (((0, 0), (5, 0), (10, 0)), "has zero area"),
+    (((0, 0), (math.nan, 0), (0, 10)), "vertex 1 has a non-finite coordinate"),
+    (((0, 0), (10, 0)), "has 2 vertices"),
+])
+def test_a_fence_that_is_not_a_simple_polygon_is_refused_naming_the_rule(polygon, rule):
+    with pytest.raises(ValueError, match="^geofence polygon: ") as info:
+        Geofence(polygon)
+    assert rule in str(info.value)
+
+
+def test_a_fence_altitude_band_must_be_a_band():
+    for lo, hi in [(10.0, 10.0), (20.0, 10.0), (math.nan, 10.0)]:
+        with pytest.raises(ValueError, match="altitude_min_m .* must be below altitude_max_m"):
+            Geofence(SQUARE.polygon, lo, hi)
+
+
+def test_a_geodetic_fence_is_refused_for_the_same_rules():
+    from hail.frames import Frame
+    from hail.types import Geodetic
+
+    frame = Frame(Geodetic(47.0, 8.0, 400.0))
+    star_deg = [frame.to_geodetic(Vec3(x, y, 0))[:2] for x, y in PENTAGRAM]
+    with pytest.raises(ValueError, match="edges 0-1 and 2-3 cross"):
+        Geofence.from_geodetic(frame, star_deg)
+    with pytest.raises(ValueError, match="vertex 1 .* is not a latitude and longitude"):
+        Geofence.from_geodetic(frame, [(47.0, 8.0), (math.nan, 8.0), (47.001, 8.001)])
+    with pytest.raises(ValueError, match="vertices 0 and 1 are the same point"):
+        Geofence.from_geodetic(frame, [(47.0, 8.0)] * 3)
+
+
+def test_convex_fast_path_and_general_path_agree():
+    hexagon = Geofence(tuple((10 * math.cos(k * math.pi / 3), 10 * math.sin(k * math.pi / 3)) for k in range(6)))
+    assert hexagon.convex and not U.convex
+    from hail.geometry import contains
+
+    for x in range(-12, 13):
+        for y in range(-12, 13):
+            assert hexagon.contains((x, y, 0)) == contains(hexagon.polygon, (x, y)), (x, y)
