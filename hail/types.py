@@ -44,7 +44,11 @@ ZERO = Vec3()
 
 
 class Geodetic(NamedTuple):
-    """WGS84 latitude and longitude in degrees, altitude in metres above the ellipsoid."""
+    """WGS84 latitude and longitude in degrees; ``alt_m`` in metres above mean sea level (AMSL).
+
+    AMSL everywhere in the SDK, as MAVSDK (``absolute_altitude_m``), PX4 and ground stations
+    report it; ``hail.frames.Frame`` turns it into an ellipsoid height for the geodesy.
+    """
 
     lat_deg: float
     lon_deg: float

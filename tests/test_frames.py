@@ -210,3 +210,58 @@ def test_geodetic_geofence_from_config_matches_local_one():
         assert (gx, gy) == pytest.approx((x, y), abs=1e-3)
     assert b_geo.altitude_max_m == 30
     assert b_geo.contains((49.9, 39.9, 5)) and not b_geo.contains((50.1, 0, 5))
+
+
+# -- the altitude datum: AMSL in the SDK, ellipsoid height only inside the frame -----------------
+
+N_M = 47.3  # a geoid separation as large as central Europe's
+ORIGIN_AMSL = Geodetic(47.3769, 8.5417, 408.0)
+
+
+@settings(max_examples=100, deadline=None)
+@given(origins, st.floats(-80.0, 80.0), offsets_m, offsets_m, ups_m)
+def test_round_trips_hold_with_a_geoid_separation(origin, n_m, east_m, north_m, up_m):
+    frame = Frame(origin, geoid_separation_m=n_m)
+    p = Vec3(east_m, north_m, up_m)
+    assert frame.to_enu(frame.to_geodetic(p)).dist(p) < 1e-3
+    point = Geodetic(origin.lat_deg + east_m / 2e5, origin.lon_deg + north_m / 2e5, up_m)
+    back = frame.to_geodetic(frame.to_enu(point))
+    assert ecef_distance_m(point, back) < 1e-3 and back.alt_m == pytest.approx(up_m, abs=1e-3)
+
+
+def test_ten_metres_above_the_origin_amsl_is_z_ten():
+    frame = Frame(ORIGIN_AMSL, geoid_separation_m=N_M)
+    above = Geodetic(ORIGIN_AMSL.lat_deg, ORIGIN_AMSL.lon_deg, ORIGIN_AMSL.alt_m + 10.0)
+    assert frame.to_enu(above) == pytest.approx((0.0, 0.0, 10.0), abs=1e-6)
+    assert frame.to_geodetic(Vec3(0, 0, 10)).alt_m == pytest.approx(ORIGIN_AMSL.alt_m + 10.0, abs=1e-6)
+    assert frame.to_geodetic(Vec3(0, 0, 0)).alt_m == pytest.approx(ORIGIN_AMSL.alt_m, abs=1e-6)
+
+
+def test_pymap3d_receives_ellipsoid_heights():
+    frame = Frame(ORIGIN_AMSL, geoid_separation_m=N_M)
+    o = ORIGIN_AMSL
+    point = Geodetic(o.lat_deg + 0.2, o.lon_deg - 0.3, o.alt_m + 120.0)  # some 30 km away
+    expected = pymap3d.geodetic2enu(point.lat_deg, point.lon_deg, point.alt_m + N_M, o.lat_deg, o.lon_deg,
+                                    o.alt_m + N_M)
+    got = frame.to_enu(point)
+    assert got == pytest.approx(expected, abs=1e-9)
+    # The datum matters at this distance: AMSL handed to pymap3d as if it were ellipsoid height is off.
+    naive = pymap3d.geodetic2enu(point.lat_deg, point.lon_deg, point.alt_m, o.lat_deg, o.lon_deg, o.alt_m)
+    assert max(abs(a - b) for a, b in zip(got, naive)) > 1e-3
+    lat, lon, h = pymap3d.enu2geodetic(1000.0, -2000.0, 50.0, o.lat_deg, o.lon_deg, o.alt_m + N_M)
+    assert frame.to_geodetic(Vec3(1000.0, -2000.0, 50.0)) == pytest.approx((lat, lon, h - N_M), abs=1e-9)
+
+
+def test_config_origin_carries_the_geoid_separation():
+    from hail.config import parse_config
+    from hail.world import frame_of
+
+    origin = {"lat_deg": ORIGIN_AMSL.lat_deg, "lon_deg": ORIGIN_AMSL.lon_deg, "alt_m": ORIGIN_AMSL.alt_m,
+              "geoid_separation_m": N_M}
+    cfg = parse_config({"world": {"origin": origin}, "vehicles": [{"id": "a"}], "algorithm": {"name": "x"},
+                        "run": {"duration_s": 1}}, check_plugins=False)
+    frame = frame_of(cfg)
+    assert frame == Frame(ORIGIN_AMSL, N_M)
+    default = parse_config({"vehicles": [{"id": "a"}], "algorithm": {"name": "x"}, "run": {"duration_s": 1}},
+                           check_plugins=False)
+    assert frame_of(default).geoid_separation_m == 0.0
