@@ -30,6 +30,8 @@ def status_line(v) -> str:
 
 
 class TerminalReporter:
+    """Follows the run's event stream for command refusals and shows them under the status lines."""
+
     def __init__(self, stream: TextIO | None = None, min_interval_s: float = 0.2):
         self.out = stream or sys.stderr
         self.min_interval_s = min_interval_s
@@ -38,11 +40,23 @@ class TerminalReporter:
         self._duration_s = 1.0
         self._tty = self.out.isatty()
         self._lines = 0
+        self._swarm = ()
+        self._refusals = None  # the event subscription (commands only)
+        self._last_refusal: dict[str, str] = {}
 
-    def started(self, swarm, virtual: bool, duration_s: float) -> None:
-        self._virtual, self._duration_s = virtual, duration_s
+    def started(self, run, virtual: bool) -> None:
+        self._virtual, self._duration_s, self._swarm = virtual, run.config.run.duration_s, run.swarm
+        # Bounded and drop-oldest: a flood of refusals never slows the run; the newest per vehicle is shown.
+        self._refusals = run.events.subscribe(["command"], maxlen=64)
 
-    def tick(self, now_s: float, swarm, force: bool = False) -> None:
+    def _note_refusals(self) -> None:
+        while self._refusals is not None and (event := self._refusals.get_nowait()) is not None:
+            rec = event.record
+            if not rec["accepted"]:
+                self._last_refusal[rec["vehicle"]] = f"{rec['command']}: {rec['reason']}: {rec['detail']}"
+
+    def tick(self, now_s: float, force: bool = False) -> None:
+        swarm = self._swarm
         wall = time.monotonic()
         if not force and wall - self._last_wall < (self.min_interval_s if self._virtual else 0.9):
             return
@@ -53,7 +67,9 @@ class TerminalReporter:
             text = f"[{bar:<30}] {frac * 100:5.1f}%  t={now_s:8.1f} / {self._duration_s:g} s"
             self.out.write(("\r" + text) if self._tty else text + "\n")
         else:
+            self._note_refusals()
             lines = [f"t={now_s:8.1f} s"] + [status_line(v) for v in swarm]
+            lines += [f"{vid:>8} last refused: {why}" for vid, why in self._last_refusal.items()]
             if self._tty and self._lines:
                 self.out.write(f"\x1b[{self._lines}F\x1b[J")
             self.out.write("\n".join(lines) + "\n")
@@ -61,6 +77,8 @@ class TerminalReporter:
         self.out.flush()
 
     def finished(self) -> None:
+        if self._refusals is not None:
+            self._refusals.close()
         if self._virtual and self._tty:
             self.out.write("\n")
             self.out.flush()
@@ -92,10 +110,17 @@ class OperatorConsole:
             return
         self.say(HELP)
 
-    def detach(self) -> None:
+    def _stop_reading(self) -> None:
         if self._reader_fd is not None:
             asyncio.get_running_loop().remove_reader(self._reader_fd)
             self._reader_fd = None
+
+    async def detach(self) -> None:
+        """Stop reading, and end the commands still running (each is awaited)."""
+        self._stop_reading()
+        for task in self._tasks:
+            task.cancel()
+        await asyncio.gather(*self._tasks, return_exceptions=True)
 
     def say(self, text: str) -> None:
         self.out.write(text + "\n")
@@ -104,7 +129,7 @@ class OperatorConsole:
     def _on_readable(self) -> None:
         line = self.stream.readline()
         if not line:
-            self.detach()
+            self._stop_reading()
             return
         task = asyncio.get_running_loop().create_task(self.execute(line))
         self._tasks.add(task)

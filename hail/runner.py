@@ -17,20 +17,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-import numpy as np
-
 from . import clock, registry
-from .algorithm import AlgorithmContext
+from .assembly import Run, build_run
 from .config import Config, load_config
-from .driver import RunContext, VehicleSpec
 from .errors import ConfigError, HailError
 from .recorder import Recorder
 from .runlog import RunLog
 from .swarm import Swarm
-from .types import Vec3
 from .vehicle import Vehicle
 from .vloop import VirtualTimeLoop
-from .world import bounds_of, frame_of, medium_of
 
 STOP_TIMEOUT_S = 10.0  # bound on the final hold/land so a dead link cannot hang shutdown
 LAND_TIMEOUT_S = 120.0  # with on_stop: land, how long to wait for touchdown before closing the links
@@ -39,8 +34,8 @@ LAND_TIMEOUT_S = 120.0  # with on_stop: land, how long to wait for touchdown bef
 class Reporter(Protocol):
     """What the runner tells a display (the CLI's terminal reporter implements it)."""
 
-    def started(self, swarm: Swarm, virtual: bool, duration_s: float) -> None: ...
-    def tick(self, now_s: float, swarm: Swarm, force: bool = False) -> None: ...
+    def started(self, run: Run, virtual: bool) -> None: ...
+    def tick(self, now_s: float, force: bool = False) -> None: ...
     def finished(self) -> None: ...
 
 
@@ -67,77 +62,85 @@ def uses_virtual_time(cfg: Config) -> bool:
     return virtual if cfg.run.clock == "auto" else cfg.run.clock == "virtual"
 
 
-def run(config: Config | str | Path, *, log_dir: str | Path | None = None, reporter: Reporter | None = None,
+def run(config: Config | Run | str | Path, *, log_dir: str | Path | None = None, reporter: Reporter | None = None,
         console: Any = None, stop_on_signals: bool = True) -> RunResult:
-    """Run a configuration to the end on the loop its drivers need. Ctrl-C and SIGTERM stop it
-    cleanly (``stop_on_signals``; a sweep of many short runs turns it off and handles Ctrl-C itself)."""
-    cfg = load_config(config) if isinstance(config, (str, Path)) else config
-    virtual = uses_virtual_time(cfg)
+    """Run a configuration (or a ``Run`` from ``build_run``) to the end on the loop its drivers need.
+    Ctrl-C and SIGTERM stop it cleanly (``stop_on_signals``; a sweep of many short runs turns it
+    off and handles Ctrl-C itself)."""
+    if isinstance(config, (str, Path)):
+        config = load_config(config)
+    virtual = uses_virtual_time(config.config if isinstance(config, Run) else config)
     factory = VirtualTimeLoop if virtual else asyncio.new_event_loop
     with asyncio.Runner(loop_factory=factory) as runner:
-        return runner.run(run_async(cfg, log_dir=log_dir, reporter=reporter, console=console,
+        return runner.run(run_async(config, log_dir=log_dir, reporter=reporter, console=console,
                                     stop_on_signals=stop_on_signals))
 
 
-def _install_stop_signals(task: asyncio.Task) -> list[int]:
-    loop = asyncio.get_running_loop()
-    installed = []
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        try:
-            loop.add_signal_handler(sig, task.cancel)
-            installed.append(sig)
-        except (NotImplementedError, RuntimeError, ValueError):
-            pass  # not the main thread, or no signal support
-    return installed
+class _StopSignals:
+    """Ctrl-C and SIGTERM cancel the run's task, and remember that they did: only that
+    cancellation ends the run as an interrupt; any other propagates to the caller."""
+
+    def __init__(self, task: asyncio.Task | None, install: bool):
+        self.task = task
+        self.received = False
+        self._installed: list[int] = []
+        if task is None or not install:
+            return
+        loop = asyncio.get_running_loop()
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                loop.add_signal_handler(sig, self.stop)
+                self._installed.append(sig)
+            except (NotImplementedError, RuntimeError, ValueError):
+                pass  # not the main thread, or no signal support
+
+    def stop(self) -> None:
+        self.received = True
+        if self.task is not None:
+            self.task.cancel()
+
+    def remove(self) -> None:
+        loop = asyncio.get_running_loop()
+        for sig in self._installed:
+            loop.remove_signal_handler(sig)
+        self._installed.clear()
 
 
-async def run_async(cfg: Config, *, log_dir: str | Path | None = None, reporter: Reporter | None = None,
+async def run_async(config: Config | Run, *, log_dir: str | Path | None = None, reporter: Reporter | None = None,
                     console: Any = None, stop_on_signals: bool = True) -> RunResult:
+    """Execute a run. Ends with every vehicle holding (or landing), every driver closed, the log
+    flushed and no task of the run left. A cancellation from outside (a caller's timeout) does
+    the same, then propagates."""
     loop = asyncio.get_running_loop()
     virtual = bool(getattr(loop, "virtual", False))
     wall0 = time.perf_counter()
     clock.set_epoch()
-    frame = frame_of(cfg)
-    bounds = bounds_of(cfg, frame)
+    the_run = config if isinstance(config, Run) else build_run(config)
+    cfg, swarm, algorithm = the_run.config, the_run.swarm, the_run.algorithm
     folder = log_dir or cfg.run.log.dir
     log = RunLog(folder, cfg.run.log.format, cfg.run.log.states) if folder else None
-    sink = log.write if log else None
-    recorder = Recorder(sink)
-    context = RunContext(frame=frame, seed=cfg.run.seed)
+    stop_logging = the_run.events.listen(log.write) if log else None
 
-    vehicles = []
-    for i, vc in enumerate(cfg.vehicles):
-        cls = registry.load_driver(cfg.driver_of(vc), f"vehicles[{i}].driver")
-        spec = VehicleSpec(vc.id, cfg.driver_of(vc), vc.address, Vec3(*vc.start) if vc.start else None,
-                           cfg.options_of(vc))
-        vehicles.append(Vehicle(cls(spec, context), frame, bounds, cfg.world.readiness.max_telemetry_age_s, sink))
-    swarm = Swarm(vehicles)
-    algo_cls = registry.load_algorithm(cfg.algorithm.name)
-    params_model = getattr(algo_cls, "Params", None)
-    params = params_model.model_validate(cfg.algorithm.params) if params_model else dict(cfg.algorithm.params)
-    algorithm = algo_cls(params)
-    rng = np.random.default_rng(cfg.run.seed)
-    ctx = AlgorithmContext(swarm.agents, tuple(cfg.ground_nodes), frame, bounds, recorder, rng,
-                           cfg.run.duration_s, params, medium_of(cfg, swarm, rng))
-
-    result = RunResult("error", "virtual" if virtual else "real", 0.0, 0.0, recorder=recorder,
+    result = RunResult("error", "virtual" if virtual else "real", 0.0, 0.0, recorder=the_run.recorder,
                        log_dir=str(folder) if folder else None)
     main = asyncio.current_task()
-    signals = _install_stop_signals(main) if main is not None and stop_on_signals else []
+    stops = _StopSignals(main, stop_on_signals)
     algo_task: asyncio.Task | None = None
     side_tasks: list[asyncio.Task] = []
+    cancelled_from_outside = False
     try:
         await swarm.connect(cfg.run.connect_timeout_s)
         if reporter is not None:
-            reporter.started(swarm, virtual, cfg.run.duration_s)
-            side_tasks.append(loop.create_task(_report(reporter, swarm, cfg.run.duration_s, virtual)))
+            reporter.started(the_run, virtual)
+            side_tasks.append(loop.create_task(_report(reporter, cfg.run.duration_s, virtual),
+                                               name="hail-reporter"))
         if console is not None:
-            console.attach(swarm, cfg, stop=main.cancel if main is not None else None)
+            console.attach(swarm, cfg, stop=stops.stop)
         if cfg.run.autonomy == "when_ready":
             launch = cfg.run.launch
             await swarm.launch(launch.altitude_m, launch.separation_m, launch.stagger_s, launch.highest_first,
                                launch.timeout_s, launch.tolerance_m)
-        algo_task = loop.create_task(algorithm.run(ctx), name="hail-algorithm")
+        algo_task = loop.create_task(algorithm.run(the_run.context), name="hail-algorithm")
         remaining_s = max(0.0, cfg.run.duration_s - clock.now())
         done, _ = await asyncio.wait({algo_task}, timeout=remaining_s)
         if done:
@@ -146,9 +149,13 @@ async def run_async(cfg: Config, *, log_dir: str | Path | None = None, reporter:
         else:
             result.stopped_by = "duration"
     except asyncio.CancelledError:
-        result.stopped_by = "operator" if getattr(console, "stop_requested", False) else "interrupt"
-        if main is not None:
-            main.uncancel()
+        if stops.received:
+            result.stopped_by = "operator" if getattr(console, "stop_requested", False) else "interrupt"
+            if main is not None:
+                main.uncancel()
+        else:
+            cancelled_from_outside = True
+            result.stopped_by = "cancelled"
     except HailError as exc:
         result.stopped_by = "error"
         result.error = str(exc)
@@ -157,10 +164,9 @@ async def run_async(cfg: Config, *, log_dir: str | Path | None = None, reporter:
         where = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
         result.error = f"{type(exc).__name__}: {exc}" + (f" ({where.filename}:{where.lineno})" if where else "")
     finally:
-        for sig in signals:
-            loop.remove_signal_handler(sig)
+        stops.remove()
         if console is not None:
-            console.detach()
+            await console.detach()
         if algo_task is not None and not algo_task.done():
             algo_task.cancel()
             await asyncio.gather(algo_task, return_exceptions=True)
@@ -170,21 +176,25 @@ async def run_async(cfg: Config, *, log_dir: str | Path | None = None, reporter:
             t.cancel()
         await asyncio.gather(*side_tasks, return_exceptions=True)
         if reporter is not None:
-            reporter.tick(clock.now(), swarm, force=True)
+            reporter.tick(clock.now(), force=True)
             reporter.finished()
         await swarm.close()
-        await context.close_shared()
+        await the_run.drivers.close_shared()
+        the_run.events.close()
         result.algorithm = _safe_summary(algorithm)
         result.vehicles = {v.id: _vehicle_summary(v) for v in swarm}
         if log is not None:
+            stop_logging()
             log.close()
         result.wall_time_s = time.perf_counter() - wall0
+    if cancelled_from_outside:
+        raise asyncio.CancelledError
     return result
 
 
 async def _stop_all(swarm: Swarm, on_stop: str) -> None:
-    for v in swarm:
-        v.set_autonomy(False)
+    for v in swarm:  # no hold of the gate's own: the hold or land below is the vehicle's next command
+        v.end_autonomy("the run is stopping")
     try:
         async with clock.timeout(STOP_TIMEOUT_S):
             outcomes = await (swarm.land() if on_stop == "land" else swarm.hold())
@@ -192,7 +202,8 @@ async def _stop_all(swarm: Swarm, on_stop: str) -> None:
         return
     if on_stop == "land":
         # Accepted is not landed: wait (bounded) for touchdown, so the vehicles end on the ground.
-        await asyncio.gather(*(_touchdown(v) for v, out in zip(swarm, outcomes) if not isinstance(out, BaseException)))
+        await asyncio.gather(*(_touchdown(v) for v, out in zip(swarm, outcomes)
+                               if not isinstance(out, BaseException)))
 
 
 async def _touchdown(v: Vehicle) -> None:
@@ -210,14 +221,14 @@ def _safe_summary(algorithm) -> dict:
 
 
 def _vehicle_summary(v: Vehicle) -> dict:
-    tel = v._tel
-    return {"accepted": v.counts["accepted"], "rejected": v.counts["rejected"],
+    tel = v.telemetry
+    return {"accepted": v.counts["accepted"], "rejected": v.counts["rejected"], "cancelled": v.counts["cancelled"],
             "position": [round(c, 3) for c in tel.position] if tel else None,
             "in_air": tel.in_air if tel else None}
 
 
-async def _report(reporter: Reporter, swarm: Swarm, duration_s: float, virtual: bool) -> None:
+async def _report(reporter: Reporter, duration_s: float, virtual: bool) -> None:
     period_s = duration_s / 200 if virtual else 1.0
     while True:
-        reporter.tick(clock.now(), swarm)
+        reporter.tick(clock.now())
         await asyncio.sleep(period_s)

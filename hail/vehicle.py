@@ -222,6 +222,11 @@ class Vehicle:
             raise CommandRejected(reason, detail, "set_autonomy")
         self.gate.open()
 
+    def end_autonomy(self, detail: str) -> None:
+        """Switch Autonomy Mode off without a hold of the gate's own: for a caller whose next
+        command (a hold, a land) is what the vehicle should do."""
+        self._close_gate(Reason.NOT_AUTONOMOUS, detail, hold=False)
+
     async def wait_autonomy(self, on: bool = True, timeout_s: float | None = None) -> None:
         await self.gate.wait(on, timeout_s)
 

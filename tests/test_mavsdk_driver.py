@@ -28,7 +28,7 @@ from hail_drivers.mavsdk import MavsdkDriver  # noqa: E402
 from hail_drivers.mavsdk.connection import parse_url  # noqa: E402
 from hail_drivers.mavsdk.local_frame import LocalFrame  # noqa: E402
 from hail_drivers.mavsdk.results import translate  # noqa: E402
-from hail import (CommandRejected, ConfigError, Frame, Geodetic, LinkError, Reason, RunContext, Vec3,  # noqa: E402
+from hail import (CommandCancelled, CommandRejected, ConfigError, Frame, Geodetic, LinkError, Reason, RunContext, Vec3,  # noqa: E402
                   Vehicle, VehicleSpec, clock, parse_config, run_async)
 from hail.errors import DriverError  # noqa: E402
 from hail.testing import check_driver  # noqa: E402
@@ -62,13 +62,20 @@ async def px4(*args: str, count: int = 1, origin=ORIGIN, fix_delay_s: float = 0.
 
 
 async def _airborne(driver, altitude_m: float = 2.0) -> Vehicle:
-    vehicle = Vehicle(driver)
+    records: list[dict] = []
+    vehicle = Vehicle(driver, on_event=lambda kind, rec: records.append(rec) if kind == "command" else None)
+    vehicle.command_records = records
     await vehicle.connect(10)
     await vehicle.arm()
     await vehicle.takeoff(altitude_m)
     # takeoff is over when PX4 holds there
     await vehicle.wait_until(lambda s: s.mode == "HOLD" and abs(s.position.z - altitude_m) < 0.05 and s.ready, 15)
     return vehicle
+
+
+def _commands(vehicle: Vehicle) -> list[dict]:
+    """The command records the vehicle emitted (``_airborne`` collects them)."""
+    return vehicle.command_records
 
 
 # -- without a network -------------------------------------------------------------------------
@@ -255,6 +262,31 @@ async def test_a_dropped_link_is_link_lost_and_the_agent_refuses_algorithm_comma
         with pytest.raises(CommandRejected) as err:
             await vehicle.goto(Vec3(here.x + 1, here.y, here.z), 0.5)  # the operator path too
         assert err.value.reason is Reason.LINK_LOST
+
+
+async def test_closing_the_gate_while_offboard_start_is_in_flight_leaves_the_vehicle_holding():
+    """150 ms each way: the gate closes while MAVSDK waits for the offboard start's answer. The
+    start still takes effect on the vehicle; the hold must come after it, never before."""
+    async with px4("--latency-ms", "150") as ((driver,), _):
+        vehicle = await _airborne(driver)
+        vehicle.set_autonomy(True)
+        here = vehicle.state.position
+        t0_s = clock.now()
+        goto = asyncio.ensure_future(vehicle.agent.goto(Vec3(here.x + 20, here.y, here.z), 1.0))
+        while not (driver._inflight and clock.now() - t0_s > driver.opts.offboard_lead_s):
+            await clock.sleep(0.005)  # the setpoint lead is over: offboard.start is on its way
+        vehicle.set_autonomy(False)
+        with pytest.raises(CommandCancelled) as err:
+            await goto
+        assert err.value.cause is Reason.NOT_AUTONOMOUS
+        await clock.sleep(4.0)  # longer than PX4's offboard-loss timeout (COM_OF_LOSS_T)
+        s = vehicle.state
+        assert s.mode == "HOLD", s.mode
+        assert s.position.dist(here) < 0.5  # it never flew the cancelled goto
+        words = driver._feed.words_since(t0_s)
+        assert "Failsafe" not in words, words  # it was never left in offboard without setpoints
+        commands = [c for c in _commands(vehicle) if c["accepted"]]
+        assert commands[-1]["command"] == "hold"
 
 
 def _stigmergy_on_px4(base_port: int, duration_s: float) -> dict:

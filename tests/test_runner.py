@@ -249,8 +249,16 @@ def test_same_config_on_the_mock_driver(mock_run):
     for vid, e in expected.items():
         assert result.algorithm["arrivals"][vid] > 0
         assert abs(result.algorithm["arrivals"][vid] - len(e["arrivals"])) <= 1
-    for kind in KINDS:
-        assert read_jsonl(folder / f"{kind}.jsonl") is not None
+    logged = {kind: read_jsonl(folder / f"{kind}.jsonl") for kind in KINDS}
+    for vid, e in expected.items():  # one accepted algorithm goto per leg begun, each in the log
+        gotos = [c for c in logged["commands"] if c["vehicle"] == vid and c["path"] == "algorithm"
+                 and c["command"] == "goto" and c["accepted"]]
+        assert len(gotos) == result.algorithm["arrivals"][vid] + 1
+        on = [ev for ev in logged["events"] if ev["vehicle"] == vid and ev["event"] == "autonomy_on"]
+        assert len(on) == 1
+    assert {s["vehicle"] for s in logged["states"]} == set(expected)
+    waypoints = [r for r in logged["variables"] if r["name"] == "waypoint"]
+    assert len(waypoints) == result.algorithm["total_arrivals"]
     print(f"mock: {result.algorithm['total_arrivals']} arrivals in {result.wall_time_s:.3f} s wall")
 
 
@@ -360,10 +368,10 @@ def test_reporter_is_told(clean_registry):
         def __init__(self):
             self.calls = []
 
-        def started(self, swarm, virtual, duration_s):
-            self.calls.append(("started", virtual, duration_s, len(swarm)))
+        def started(self, run, virtual):
+            self.calls.append(("started", virtual, run.config.run.duration_s, len(run.swarm)))
 
-        def tick(self, now_s, swarm, force=False):
+        def tick(self, now_s, force=False):
             self.calls.append(("tick", now_s, force))
 
         def finished(self):

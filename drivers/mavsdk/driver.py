@@ -90,6 +90,7 @@ class MavsdkDriver(Driver):
         self._offboard_on = False  # we started offboard and the vehicle has not left it since
         self._offboard_since_s = 0.0
         self._offboard_seen = False  # the vehicle has reported OFFBOARD since we started it
+        self.cancelled_outcome: str | None = None  # of the last call cancelled in flight: accepted/refused/unknown
         self._connected = self._closed = False
 
     # -- lifecycle ---------------------------------------------------------
@@ -169,23 +170,24 @@ class MavsdkDriver(Driver):
             yield sample
         self._queue.put_nowait(None)  # a later iterator ends too
 
+    # The two callbacks below only record that the vehicle left offboard and idle the stream (no
+    # task is cancelled from a callback): the next command, which the agent serialises, takes it on.
     def _on_link(self, up: bool, detail: str) -> None:
         log.warning("%s: link %s: %s", self.vehicle_id, "back" if up else "lost", detail)
         if not up and self._offboard_on:
-            self._drop_offboard()  # PX4 leaves offboard when the setpoints stop reaching it
+            self._forget_offboard()  # PX4 leaves offboard when the setpoints stop reaching it
 
     def _on_mode(self, mode: str) -> None:
         if mode == OFFBOARD:
             self._offboard_seen = True
         elif self._offboard_on and self._offboard_seen:
             log.info("%s: the vehicle left offboard for %s", self.vehicle_id, mode)
-            self._drop_offboard()
+            self._forget_offboard()
 
-    def _drop_offboard(self) -> asyncio.Task | None:
-        """Forget offboard and stop the setpoints; returns the stream's cancelled task, if any."""
+    def _forget_offboard(self) -> None:
         self._offboard_on = False
         self._feed.target = None
-        return self._stream.cancel()
+        self._stream.reference = None  # the stream idles until a command gives it a reference
 
     def stopping_time_s(self, speed_m_s: float) -> float:
         # PX4 brakes at MPC_ACC_HOR, which the goto ramp must not exceed: braking at the ramp is the safe side.
@@ -210,8 +212,16 @@ class MavsdkDriver(Driver):
         future = asyncio.ensure_future(make_call())
         self._inflight.add(future)
         future.add_done_callback(self._inflight.discard)
+        self.cancelled_outcome = None
         try:
             return await bounded(asyncio.shield(future), self.opts.command_timeout_s, command)
+        except asyncio.CancelledError:
+            # The message may be on its way already: before unwinding, wait (bounded) for the vehicle's
+            # answer, so that whatever the agent sends next cannot be overtaken by this command's effect.
+            await asyncio.wait({future}, timeout=max(0.0, self.opts.command_timeout_s - (clock.now() - t0_s)))
+            refused = future.done() and not future.cancelled() and future.exception() is not None
+            self.cancelled_outcome = "refused" if refused else "accepted" if future.done() else "unknown"
+            raise
         except Exception as exc:
             error = translate(exc, command)
             if isinstance(error, LinkError) and effect is not None and self._feed.connected \
@@ -224,9 +234,8 @@ class MavsdkDriver(Driver):
             raise error from exc
 
     async def _leave_offboard(self) -> None:
-        task = self._drop_offboard()
-        if task is not None:
-            await asyncio.gather(task, return_exceptions=True)
+        self._forget_offboard()
+        await self._stream.stop()
 
     def _offboard_active(self) -> bool:
         if self._offboard_on and not self._offboard_seen and self._feed.mode != OFFBOARD \
@@ -245,8 +254,19 @@ class MavsdkDriver(Driver):
             try:
                 await clock.sleep(self.opts.offboard_lead_s)
                 await self._call(command, self._offboard.start, effect=self._mode_is(OFFBOARD))
+            except asyncio.CancelledError:
+                if self.cancelled_outcome in ("accepted", "unknown"):
+                    # Cancelled while the start was in flight, and the vehicle may be in offboard now:
+                    # it must not fly this command nor lose its setpoints, so it holds where it is, in
+                    # offboard, until the next command (the gate's hold) takes it out.
+                    self._stream.reference = Reference.hold_at(clock.now(), self._feed.position)
+                    self._offboard_on, self._offboard_seen = True, self._feed.mode == OFFBOARD
+                    self._offboard_since_s = clock.now()
+                else:
+                    await self._stream.stop()
+                raise
             except BaseException:
-                await self._stream.stop()  # refused (or cancelled): no stream without offboard
+                await self._stream.stop()  # refused: no stream without offboard
                 raise
             self._offboard_on, self._offboard_seen = True, self._feed.mode == OFFBOARD
             self._offboard_since_s = clock.now()

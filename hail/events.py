@@ -1,0 +1,135 @@
+"""The run's one event stream: every state, command and its result, gate change, safety
+action, comms contact and recorded variable, as ``(kind, record)``.
+
+Two ways to follow it. ``listen(callback)`` calls back inline, in order, losing nothing:
+for the run log, which must be complete and only appends to a buffer. ``subscribe()`` gives
+an async stream with a bounded queue of its own: for the GUI, a bus, anything that may be
+slow. Such a subscriber never slows the run: when it lags, the oldest items are dropped
+(``dropped`` counts them) and, if asked, states coalesce to the newest per vehicle.
+"""
+
+from __future__ import annotations
+
+import asyncio
+from collections import deque
+from typing import Callable, Iterable, NamedTuple
+
+KINDS = ("state", "command", "event", "contact", "variable")
+Listener = Callable[[str, dict], None]
+
+
+class Event(NamedTuple):
+    kind: str  # one of KINDS
+    record: dict  # a "state" record holds the State under "state"; the others carry "t" (run seconds)
+
+
+class EventSubscription:
+    """One subscriber's stream (``async for event in sub``); ``close()`` ends it."""
+
+    def __init__(self, stream: "EventStream", kinds: frozenset[str] | None, maxlen: int, coalesce_states: bool):
+        self._stream = stream
+        self.kinds = kinds
+        self._items: deque = deque()
+        self._maxlen = maxlen
+        self._coalesce = coalesce_states
+        self._latest_state: dict[str, Event] = {}  # vehicle -> newest state not yet read (coalescing)
+        self._wakeup: asyncio.Future | None = None
+        self._ended = False
+        self.dropped = 0
+        self.coalesced = 0
+
+    def _push(self, event: Event) -> None:
+        if self._coalesce and event.kind == "state":
+            vehicle = event.record["vehicle"]
+            if vehicle in self._latest_state:  # one already waits in the queue: replace it
+                self._latest_state[vehicle] = event
+                self.coalesced += 1
+                return
+            self._latest_state[vehicle] = event
+            event = Event("state", {"vehicle": vehicle, "_coalesced": True})
+        if len(self._items) >= self._maxlen:
+            old = self._items.popleft()
+            if old.record.get("_coalesced"):
+                self._latest_state.pop(old.record["vehicle"], None)
+            self.dropped += 1
+        self._items.append(event)
+        w = self._wakeup
+        if w is not None and not w.done():
+            w.set_result(None)
+
+    def __aiter__(self):
+        return self
+
+    async def __anext__(self) -> Event:
+        while not self._items:
+            if self._ended:
+                raise StopAsyncIteration
+            self._wakeup = asyncio.get_running_loop().create_future()
+            try:
+                await self._wakeup
+            finally:
+                self._wakeup = None
+        event = self._items.popleft()
+        if event.record.get("_coalesced"):
+            return self._latest_state.pop(event.record["vehicle"])
+        return event
+
+    def get_nowait(self) -> Event | None:
+        """The next event if one is queued, else None (for pollers)."""
+        if not self._items:
+            return None
+        event = self._items.popleft()
+        if event.record.get("_coalesced"):
+            return self._latest_state.pop(event.record["vehicle"])
+        return event
+
+    def close(self) -> None:
+        self._stream._subs.discard(self)
+        self._ended = True
+        w = self._wakeup
+        if w is not None and not w.done():
+            w.set_result(None)
+
+
+class EventStream:
+    """Publish with ``stream(kind, record)`` (it is the vehicles' and recorder's event sink)."""
+
+    def __init__(self):
+        self._listeners: list[Listener] = []
+        self._subs: set[EventSubscription] = set()
+
+    def listening(self) -> bool:
+        """Is anyone following? (Producers skip building records nobody would see.)"""
+        return bool(self._listeners or self._subs)
+
+    def __call__(self, kind: str, record: dict) -> None:
+        for listener in self._listeners:
+            listener(kind, record)
+        if self._subs:
+            event = Event(kind, record)
+            for sub in tuple(self._subs):
+                if sub.kinds is None or kind in sub.kinds:
+                    sub._push(event)
+
+    publish = __call__
+
+    def listen(self, callback: Listener) -> Callable[[], None]:
+        """Call ``callback(kind, record)`` inline for every event; returns the function that stops it."""
+        self._listeners.append(callback)
+        return lambda: self._listeners.remove(callback) if callback in self._listeners else None
+
+    def subscribe(self, kinds: Iterable[str] | None = None, maxlen: int = 1024,
+                  coalesce_states: bool = False) -> EventSubscription:
+        """An async stream of the events of ``kinds`` (all by default), bounded to ``maxlen`` queued."""
+        wanted = None if kinds is None else frozenset(kinds)
+        if wanted is not None and not wanted <= set(KINDS):
+            raise ValueError(f"unknown event kinds {sorted(wanted - set(KINDS))} (expected some of {KINDS})")
+        sub = EventSubscription(self, wanted, maxlen, coalesce_states)
+        self._subs.add(sub)
+        return sub
+
+    def close(self) -> None:
+        """End every subscription (what was queued is still delivered)."""
+        for sub in tuple(self._subs):
+            sub.close()
+        self._listeners.clear()
