@@ -1,7 +1,8 @@
 """The ``hail`` command: run, validate, drivers.
 
 Bad input exits non-zero with a one-line error (no traceback): 2 for a bad
-configuration or usage, 1 for a failed run, 130 after an interrupt.
+configuration or usage, 1 for a failed run, 130 after an interrupt. A configuration
+with several errors gets one line for each, from ``validate`` and ``run`` alike.
 """
 
 from __future__ import annotations
@@ -13,13 +14,20 @@ from datetime import datetime
 from pathlib import Path
 
 from . import registry
-from .config import load_config
+from .config import errors_of, load_config
 from .errors import ConfigError, HailError
 
 
 def _fail(message: str, code: int) -> int:
     print(f"hail: error: {message}", file=sys.stderr)
     return code
+
+
+def _fail_config(exc: ConfigError) -> int:
+    """Every error of a configuration, one line each (key path, bad value, what was expected)."""
+    for err in errors_of(exc):
+        _fail(str(err), 2)
+    return 2
 
 
 def _overrides(args) -> dict:
@@ -150,7 +158,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return args.fn(args)
     except ConfigError as exc:
-        return _fail(str(exc), 2)
+        return _fail_config(exc)
     except HailError as exc:
         return _fail(str(exc), 1)
     except KeyboardInterrupt:

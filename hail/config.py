@@ -1,7 +1,8 @@
 """The run configuration: one YAML file, validated into typed, frozen objects.
 
 Every error names the key path (``vehicles[1].options.max_accel_m_s2``), the bad
-value and what was expected.
+value and what was expected. All errors of a configuration are collected: the
+``ConfigError`` raised names the first and carries every one in ``errors``.
 """
 
 from __future__ import annotations
@@ -12,10 +13,12 @@ from types import UnionType
 from typing import Any, Literal, Union, get_args, get_origin
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
-from . import registry
+from . import geometry, registry
 from .errors import ConfigError
+from .frames import Frame
+from .types import Geodetic
 
 
 class _Model(BaseModel):
@@ -26,24 +29,55 @@ Point2 = tuple[float, float]
 Point3 = tuple[float, float, float]
 
 
+class _Broken(ValueError):
+    """A rule a value breaks, stated in full (reported as ``path: rule``); ``key`` names a sub-key."""
+
+    def __init__(self, rule: str, *key: str | int):
+        super().__init__(rule)
+        self.key = key
+
+
 class OriginConfig(_Model):
-    lat_deg: float = Field(ge=-90, le=90)
-    lon_deg: float = Field(ge=-180, le=180)
-    alt_m: float = 0.0
+    """The geodetic point of local (0, 0, 0); ``alt_m`` is metres above mean sea level (AMSL)."""
+
+    lat_deg: float = Field(ge=-90, le=90, allow_inf_nan=False)
+    lon_deg: float = Field(ge=-180, le=180, allow_inf_nan=False)
+    alt_m: float = Field(default=0.0, allow_inf_nan=False)
+    #: N: ellipsoid height minus AMSL at the origin (0 treats AMSL as ellipsoid height)
+    geoid_separation_m: float = Field(default=0.0, ge=-120, le=100, allow_inf_nan=False)
 
 
 class GeofenceConfig(_Model):
     frame: Literal["local", "geodetic"] = "local"
-    #: local: (x east, y north) metres; geodetic: (lat, lon) degrees
+    #: local: (x east, y north) metres; geodetic: (lat, lon) degrees. A simple polygon (no crossing edges).
     polygon: list[Point2] = Field(min_length=3)
     altitude_min_m: float = -math.inf
     altitude_max_m: float = math.inf
 
-    @model_validator(mode="after")
-    def _band(self):
-        if self.altitude_min_m >= self.altitude_max_m:
-            raise ValueError("altitude_min_m must be below altitude_max_m")
-        return self
+    @field_validator("polygon")
+    @classmethod
+    def _simple(cls, polygon, info: ValidationInfo):
+        if info.data.get("frame") == "geodetic":
+            # Simplicity is checked once projected (WorldConfig): in degrees, a fence across the
+            # antimeridian would look self-crossing.
+            for i, (lat, lon) in enumerate(polygon):
+                if not (math.isfinite(lat) and math.isfinite(lon) and -90 <= lat <= 90 and -180 <= lon <= 180):
+                    raise _Broken(f"vertex {i} ({lat:g}, {lon:g}) is not a latitude and longitude "
+                                  "(expected finite degrees, lat in [-90, 90], lon in [-180, 180])")
+            return polygon
+        problem = geometry.polygon_problem(polygon)
+        if problem:
+            raise _Broken(problem)
+        return polygon
+
+    @field_validator("altitude_max_m")
+    @classmethod
+    def _band(cls, altitude_max_m, info: ValidationInfo):
+        # A field (not a model) check, so that it is reported even when the polygon is wrong too.
+        altitude_min_m = info.data.get("altitude_min_m")
+        if altitude_min_m is not None and not altitude_min_m < altitude_max_m:  # NaN fails too
+            raise _Broken(f"altitude_max_m ({altitude_max_m:g}) must be above altitude_min_m ({altitude_min_m:g})")
+        return altitude_max_m
 
 
 class LimitsConfig(_Model):
@@ -72,6 +106,19 @@ class WorldConfig(_Model):
     limits: LimitsConfig = LimitsConfig()
     readiness: ReadinessConfig = ReadinessConfig()
     comms: CommsConfig = CommsConfig()
+
+    @field_validator("geofence")
+    @classmethod
+    def _projected_fence(cls, fence, info: ValidationInfo):
+        origin = info.data.get("origin")
+        if fence is None or fence.frame != "geodetic" or origin is None:
+            return fence
+        frame = Frame(Geodetic(origin.lat_deg, origin.lon_deg, origin.alt_m), origin.geoid_separation_m)
+        local = [frame.to_enu((lat, lon, origin.alt_m))[:2] for lat, lon in fence.polygon]
+        problem = geometry.polygon_problem(local)
+        if problem:
+            raise _Broken(f"{problem}, on the local plane about world.origin", "polygon")
+        return fence
 
 
 class VehicleDefaults(_Model):
@@ -137,9 +184,9 @@ class Config(_Model):
     @classmethod
     def _unique_ids(cls, vehicles):
         seen = set()
-        for v in vehicles:
+        for i, v in enumerate(vehicles):
             if v.id in seen:
-                raise ValueError(f"duplicate vehicle id '{v.id}'")
+                raise _Broken(f"duplicate vehicle id '{v.id}' (expected a different id for each vehicle)", i, "id")
             seen.add(v.id)
         return vehicles
 
@@ -147,9 +194,10 @@ class Config(_Model):
     def _distinct_node_ids(self):
         vehicle_ids = {v.id for v in self.vehicles}
         seen = set()
-        for node in self.ground_nodes:
+        for i, node in enumerate(self.ground_nodes):
             if node.id in vehicle_ids or node.id in seen:
-                raise ValueError(f"ground node id '{node.id}' is already used")
+                raise _Broken(f"ground node id '{node.id}' is already used (expected an id no vehicle or other "
+                              "ground node has)", "ground_nodes", i, "id")
             seen.add(node.id)
         return self
 
@@ -171,15 +219,32 @@ def _loc_path(loc) -> str:
 
 
 def _expected(err: dict) -> str:
-    return err.get("msg", "").removeprefix("Value error, ")
+    return err.get("msg", "").removeprefix("Value error, ").removeprefix("Input should be ")
 
 
-def _known_keys(model: Any, loc: tuple) -> list[str] | None:
-    """The keys allowed in the mapping that holds ``loc``'s last key, when a model describes it."""
+def _required(model: Any, loc: tuple) -> str:
+    """What a missing key should hold, from the model's annotation of it."""
+    tp = _type_at(model, loc[:-1])
+    field = tp.model_fields.get(loc[-1]) if isinstance(tp, type) and issubclass(tp, BaseModel) else None
+    ann = _unwrap(field.annotation) if field is not None else None
+    origin = get_origin(ann) or ann
+    names = {float: "a number", int: "an integer", str: "a string", bool: "true or false", list: "a list",
+             tuple: "a list", dict: "a mapping"}
+    if isinstance(origin, type) and issubclass(origin, BaseModel):
+        return "a mapping: this key is required"
+    return f"{names.get(origin, 'a value')}: this key is required"
+
+
+def _unwrap(tp):
+    while get_origin(tp) in (Union, UnionType):  # X | None
+        tp = next((a for a in get_args(tp) if a is not type(None)), None)
+    return tp
+
+
+def _type_at(model: Any, loc: tuple):
     tp = model
-    for part in loc[:-1]:
-        while get_origin(tp) in (Union, UnionType):  # X | None
-            tp = next((a for a in get_args(tp) if a is not type(None)), None)
+    for part in loc:
+        tp = _unwrap(tp)
         if isinstance(part, int):
             args = get_args(tp)
             tp = args[0] if get_origin(tp) in (list, tuple) and args else None
@@ -187,31 +252,67 @@ def _known_keys(model: Any, loc: tuple) -> list[str] | None:
             tp = tp.model_fields[part].annotation
         else:
             return None
-    while get_origin(tp) in (Union, UnionType):
-        tp = next((a for a in get_args(tp) if a is not type(None)), None)
+    return _unwrap(tp)
+
+
+def _known_keys(model: Any, loc: tuple) -> list[str] | None:
+    """The keys allowed in the mapping that holds ``loc``'s last key, when a model describes it."""
+    tp = _type_at(model, loc[:-1])
     if isinstance(tp, type) and issubclass(tp, BaseModel) and tp.model_config.get("extra") == "forbid":
         return sorted(tp.model_fields)
     return None
 
 
-def validation_to_config_error(exc: ValidationError, path: str = "", model: Any = None) -> ConfigError:
-    errors = exc.errors()
+def _short(value: Any, limit: int = 100) -> str:
+    """A value's repr cut to one readable piece (a config can hold huge values)."""
+    text = repr(value)
+    return text if len(text) <= limit else f"{text[: limit - 20]}... ({len(text)} characters)"
+
+
+def _one_error(err: dict, path: str, model: Any) -> ConfigError:
+    loc = tuple(err["loc"])
+    cause = (err.get("ctx") or {}).get("error")
+    if isinstance(cause, _Broken):
+        loc += cause.key
+    full = ".".join(p for p in (path, _loc_path(loc)) if p)
+    if err["type"] == "missing":  # a missing key has no value
+        out = ConfigError(full, "missing key", None, _required(model, loc))
+    elif isinstance(cause, _Broken):
+        out = ConfigError(full, str(cause), err.get("input"))
+    elif err["type"] == "extra_forbidden":
+        known = _known_keys(model, loc)
+        out = ConfigError(full, "unknown key", err.get("input"), f"one of: {', '.join(known)}" if known
+                          else _expected(err))
+    else:
+        value = err.get("input")
+        out = ConfigError(full, f"bad value {_short(value)}", value, _expected(err))
+    return out
+
+
+def _grouped(errors: list[ConfigError]) -> ConfigError:
+    """One error to raise for several: the first (same type), saying how many more, all in ``errors``."""
     first = errors[0]
-    loc = _loc_path(first["loc"])
-    full = ".".join(p for p in (path, loc) if p)
-    value = first.get("input") if first["type"] != "missing" else None  # a missing key has no value
-    message = f"bad value {value!r}" if first["type"] != "missing" else "missing key"
-    expected = _expected(first)
-    if first["type"] == "extra_forbidden":
-        message = "unknown key"
-        known = _known_keys(model, tuple(first["loc"]))
-        if known:
-            expected = f"one of: {', '.join(known)}"
-    err = ConfigError(full, message, value, expected)
+    err = Exception.__new__(type(first))  # keeps the type (PluginNotFound) and path, value, expected
+    err.__dict__.update(vars(first))
+    err.args = first.args
     if len(errors) > 1:
-        err.args = (f"{err.args[0]} (and {len(errors) - 1} more error{'s' if len(errors) > 2 else ''})",)
-    err.all_errors = errors  # type: ignore[attr-defined]
+        more = len(errors) - 1
+        err.args = (f"{first} (and {more} more error{'s' if more > 1 else ''})",)
+    err.errors = tuple(errors)  # type: ignore[attr-defined]
     return err
+
+
+def errors_of(exc: ConfigError) -> tuple[ConfigError, ...]:
+    """Every error a ``ConfigError`` stands for, each one line."""
+    return getattr(exc, "errors", None) or (exc,)
+
+
+def _config_errors(exc: ValidationError, path: str = "", model: Any = None) -> list[ConfigError]:
+    return [_one_error(e, path, model) for e in exc.errors()]
+
+
+def validation_to_config_error(exc: ValidationError, path: str = "", model: Any = None) -> ConfigError:
+    return _grouped(_config_errors(exc, path, model))
 
 
 def validate_model(model: type[BaseModel], data: Any, path: str = "") -> Any:
@@ -222,39 +323,93 @@ def validate_model(model: type[BaseModel], data: Any, path: str = "") -> Any:
 
 
 def parse_config(data: Any, *, check_plugins: bool = True) -> Config:
-    """Validate a mapping into a ``Config``; also resolve the driver and algorithm names."""
+    """Validate a mapping into a ``Config``; also resolve the driver and algorithm names.
+
+    Raises one ``ConfigError`` for all the errors found (see ``errors_of``).
+    """
     if not isinstance(data, dict):
         raise ConfigError("", f"the configuration must be a mapping, not {type(data).__name__}")
-    cfg = validate_model(Config, data)
+    errors: list[ConfigError] = []
+    cfg = None
+    try:
+        cfg = Config.model_validate(data)
+    except ValidationError as exc:
+        errors += _config_errors(exc, "", Config)
     if check_plugins:
-        for i, v in enumerate(cfg.vehicles):
-            path = f"vehicles[{i}]"
-            named_at = f"{path}.driver" if v.driver or not cfg.defaults.driver else "defaults.driver"
-            cls = registry.load_driver(cfg.driver_of(v), named_at)
-            try:
-                cls.parse_address(v.address)
-            except ConfigError as exc:
-                err = ConfigError(f"{path}.{exc.path}", str(exc).split(": ", 1)[-1])
-                err.value, err.expected = exc.value, exc.expected
-                raise err from None
-            try:
-                cls.parse_options(cfg.options_of(v))
-            except ConfigError as exc:
-                # Name the key where it was written: the vehicle's own options or the defaults.
-                key = exc.path.split(".")[1] if exc.path.startswith("options.") else None
-                where = "defaults" if key is not None and key not in v.options and key in cfg.defaults.options \
-                    else path
-                err = ConfigError(f"{where}.{exc.path}", str(exc).split(": ", 1)[-1])
-                err.value, err.expected = exc.value, exc.expected
-                raise err from None
-        algo = registry.load_algorithm(cfg.algorithm.name)
-        params_model = getattr(algo, "Params", None)
-        if params_model is not None:
-            validate_model(params_model, cfg.algorithm.params, "algorithm.params")
-    if cfg.run.autonomy == "manual" and cfg.run.clock == "virtual":
-        raise ConfigError("run.autonomy", "manual autonomy needs an operator in real time", "manual",
-                          "run.clock 'real' or 'auto' with a real-time driver, or autonomy 'when_ready'")
+        defaults, vehicles, algorithm = (cfg.defaults, list(enumerate(cfg.vehicles)), cfg.algorithm) if cfg \
+            else _valid_parts(data)
+        errors += _plugin_errors(defaults, vehicles, algorithm)
+    if cfg is not None and cfg.run.autonomy == "manual" and cfg.run.clock == "virtual":
+        errors.append(ConfigError("run.autonomy", "manual autonomy needs an operator in real time", "manual",
+                                  "run.clock 'real' or 'auto' with a real-time driver, or autonomy 'when_ready'"))
+    if errors:
+        raise _grouped(errors)
     return cfg
+
+
+def _valid_parts(data: dict):
+    """The parts the plugin checks need, from a configuration that failed validation elsewhere."""
+    def valid(model, value):
+        try:
+            return model.model_validate(value if value is not None else {})
+        except ValidationError:
+            return None  # already reported
+
+    defaults = valid(VehicleDefaults, data.get("defaults"))
+    raw = data.get("vehicles")
+    vehicles = [(i, v) for i, item in enumerate(raw) if (v := valid(VehicleConfig, item)) is not None] \
+        if isinstance(raw, list) and defaults is not None else []
+    return defaults, vehicles, valid(AlgorithmConfig, data.get("algorithm"))
+
+
+def _plugin_errors(defaults, vehicles, algorithm) -> list[ConfigError]:
+    """Driver names, addresses and options of each vehicle; the algorithm's name and parameters."""
+    errors: list[ConfigError] = []
+    for i, v in vehicles:
+        path = f"vehicles[{i}]"
+        named_at = f"{path}.driver" if v.driver or not defaults.driver else "defaults.driver"
+        try:
+            cls = registry.load_driver(v.driver or defaults.driver or "sim", named_at)
+        except ConfigError as exc:
+            if not any(str(e) == str(exc) for e in errors):  # a bad default driver: once
+                errors.append(exc)
+            continue
+        try:
+            cls.parse_address(v.address)
+        except ConfigError as exc:
+            errors.extend(_moved(e, f"{path}.{e.path}") for e in errors_of(exc))
+        try:
+            cls.parse_options({**defaults.options, **v.options})
+        except ConfigError as exc:
+            for e in errors_of(exc):
+                # Name the key where it was written: the vehicle's own options or the defaults.
+                key = e.path.split(".")[1] if e.path.startswith("options.") else None
+                where = "defaults" if key is not None and key not in v.options and key in defaults.options \
+                    else path
+                moved = _moved(e, f"{where}.{e.path}")
+                if not any(str(m) == str(moved) for m in errors):  # a bad default option: once
+                    errors.append(moved)
+    if algorithm is not None:
+        try:
+            algo = registry.load_algorithm(algorithm.name)
+        except ConfigError as exc:
+            errors.append(exc)
+        else:
+            params_model = getattr(algo, "Params", None)
+            if params_model is not None:
+                try:
+                    params_model.model_validate(algorithm.params)
+                except ValidationError as exc:
+                    errors += _config_errors(exc, "algorithm.params", params_model)
+    return errors
+
+
+def _moved(exc: ConfigError, path: str) -> ConfigError:
+    """The same error under the key path where the user wrote it."""
+    message = str(exc).removeprefix(f"{exc.path}: ") if exc.path else str(exc)
+    if exc.expected:
+        message = message.removesuffix(f" (expected {exc.expected})")
+    return ConfigError(path, message, exc.value, exc.expected)
 
 
 def load_config(path: str | Path, overrides: dict | None = None, **kw) -> Config:

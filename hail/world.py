@@ -7,13 +7,15 @@ import numpy as np
 from .bounds import Bounds, Geofence, Limits
 from .comms import Medium, link_model
 from .config import Config
+from .errors import ConfigError
 from .frames import Frame
 from .types import Geodetic
 
 
 def frame_of(cfg: Config) -> Frame:
+    """Local ENU about the configured origin (altitude AMSL, with its geoid separation)."""
     o = cfg.world.origin
-    return Frame(Geodetic(o.lat_deg, o.lon_deg, o.alt_m))
+    return Frame(Geodetic(o.lat_deg, o.lon_deg, o.alt_m), o.geoid_separation_m)
 
 
 def bounds_of(cfg: Config, frame: Frame) -> Bounds:
@@ -22,10 +24,13 @@ def bounds_of(cfg: Config, frame: Frame) -> Bounds:
     fence = None
     if w.geofence is not None:
         g = w.geofence
-        if g.frame == "geodetic":
-            fence = Geofence.from_geodetic(frame, g.polygon, g.altitude_min_m, g.altitude_max_m)
-        else:
-            fence = Geofence(tuple(tuple(p) for p in g.polygon), g.altitude_min_m, g.altitude_max_m)
+        try:
+            if g.frame == "geodetic":
+                fence = Geofence.from_geodetic(frame, g.polygon, g.altitude_min_m, g.altitude_max_m)
+            else:
+                fence = Geofence(tuple(tuple(p) for p in g.polygon), g.altitude_min_m, g.altitude_max_m)
+        except ValueError as exc:  # a configuration built without validation
+            raise ConfigError("world.geofence", str(exc)) from None
     return Bounds(lim, fence)
 
 

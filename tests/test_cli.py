@@ -4,6 +4,7 @@ SIGINT / SIGTERM during a real-time run."""
 from __future__ import annotations
 
 import json
+import math
 import os
 import signal
 import subprocess
@@ -77,6 +78,35 @@ def test_validate_bad_values(tmp_path, example, mutate, fragment):
     mutate(example)
     line = assert_one_line_error(hail("validate", write_yaml(tmp_path / "bad.yaml", example), cwd=tmp_path))
     assert fragment in line
+
+
+def test_validate_lists_every_error_one_line_each(tmp_path, example):
+    example["run"]["duration_s"] = -5
+    example["world"]["geofence"]["polygon"] = [[10 * math.cos(math.pi / 2 + k * 4 * math.pi / 5),
+                                                 10 * math.sin(math.pi / 2 + k * 4 * math.pi / 5)] for k in range(5)]
+    example["vehicles"][1]["driver"] = "simm"
+    bad = write_yaml(tmp_path / "bad.yaml", example)
+    for command in ("validate", "run"):  # the same list from both
+        proc = hail(command, bad, cwd=tmp_path)
+        assert proc.returncode == 2 and "Traceback" not in proc.stderr and not proc.stdout
+        lines = proc.stderr.strip().splitlines()
+        assert len(lines) == 3, proc.stderr
+        assert lines[0].startswith("hail: error: world.geofence.polygon: edges 0-1 and 2-3 cross (expected a simple "
+                                   "polygon")
+        assert lines[1].startswith("hail: error: run.duration_s: bad value -5 (expected ")
+        assert lines[2] == ("hail: error: vehicles[1].driver: unknown driver 'simm' "
+                            "(expected one of: mavsdk, mock, sim)")
+        assert not any("more error" in line for line in lines)
+
+
+@pytest.mark.parametrize("polygon, rule", [
+    ([[0, 0], [0, 0], [0, 0]], "world.geofence.polygon: vertices 0 and 1 are the same point (0, 0)"),
+    ([[0, 0], [5, 0], [10, 0]], "world.geofence.polygon: has zero area"),
+])
+def test_validate_names_the_rule_a_degenerate_fence_breaks(tmp_path, example, polygon, rule):
+    example["world"]["geofence"]["polygon"] = polygon
+    line = assert_one_line_error(hail("validate", write_yaml(tmp_path / "bad.yaml", example), cwd=tmp_path))
+    assert line.startswith(f"hail: error: {rule}")
 
 
 def test_validate_invalid_yaml(tmp_path):

@@ -11,6 +11,7 @@ import pytest
 import yaml
 
 from hail import Config, ConfigError, HailError, PluginNotFound, load_config, parse_config
+from hail.config import errors_of
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "patrol.yaml"
@@ -127,7 +128,7 @@ def test_unknown_key_in_a_list_item(base):
 def test_duplicate_vehicle_ids(base):
     base["vehicles"][2]["id"] = "ferry1"
     err = error_of(base)
-    assert err.path == "vehicles"
+    assert err.path == "vehicles[2].id"
     assert "duplicate vehicle id 'ferry1'" in str(err)
 
 
@@ -143,14 +144,14 @@ def test_vehicle_start_needs_three_coordinates(base):
     assert err.path.startswith("vehicles[1].start")
 
 
-@pytest.mark.parametrize("lo, hi", [(40.0, 30.0), (30.0, 30.0)])
+@pytest.mark.parametrize("lo, hi", [(40.0, 30.0), (30.0, 30.0), (math.nan, 30.0)])
 def test_bad_geofence_band(base, lo, hi):
     base["world"]["geofence"]["altitude_min_m"] = lo
     base["world"]["geofence"]["altitude_max_m"] = hi
     err = error_of(base)
-    assert err.path == "world.geofence"
-    assert "altitude_min_m must be below altitude_max_m" in str(err)
-    assert err.value["altitude_min_m"] == lo  # the offending mapping is reported
+    assert err.path == "world.geofence.altitude_max_m"
+    assert f"altitude_max_m ({hi:g}) must be above altitude_min_m ({lo:g})" in str(err)
+    assert err.value == hi
 
 
 def test_geofence_needs_three_vertices(base):
@@ -252,8 +253,122 @@ def test_several_errors_are_counted(base):
     base["run"]["duration_s"] = -1
     base["world"]["origin"]["lat_deg"] = 100
     err = error_of(base)
-    assert "(and 1 more error)" in str(err)
-    assert len(err.all_errors) == 2  # type: ignore[attr-defined]
+    assert str(err).startswith("world.origin.lat_deg: bad value 100") and str(err).endswith("(and 1 more error)")
+    assert [e.path for e in errors_of(err)] == ["world.origin.lat_deg", "run.duration_s"]
+
+
+def test_every_error_is_listed_including_the_plugins(base):
+    """Schema errors do not hide driver, option or algorithm errors elsewhere in the file."""
+    base["run"]["duration_s"] = -1
+    base["world"]["geofence"]["polygon"] = [[0, 0], [0, 0], [0, 0]]
+    base["vehicles"][1]["driver"] = "simm"
+    base["vehicles"][2]["options"] = {"max_accel_m_s2": -1}
+    base["algorithm"]["params"]["speed_m_s"] = "fast"
+    err = error_of(base)
+    lines = [str(e) for e in errors_of(err)]
+    assert len(lines) == 5, lines
+    assert lines[0].startswith("world.geofence.polygon: vertices 0 and 1 are the same point (0, 0)")
+    assert lines[1].startswith("run.duration_s: bad value -1 (expected ")
+    assert lines[2] == "vehicles[1].driver: unknown driver 'simm' (expected one of: mavsdk, mock, sim)"
+    assert lines[3].startswith("vehicles[2].options.max_accel_m_s2: bad value -1 (expected ")
+    assert lines[4].startswith("algorithm.params.speed_m_s: bad value 'fast' (expected ")
+    assert all("\n" not in line for line in lines)
+    assert str(err).endswith("(and 4 more errors)")
+
+
+def test_a_single_error_carries_itself(base):
+    base["run"]["duration_s"] = -1
+    err = error_of(base)
+    assert [str(e) for e in errors_of(err)] == [str(err)]
+    assert "more error" not in str(err)
+
+
+def test_a_bad_default_driver_is_reported_once(base):
+    base["defaults"]["driver"] = "px9"
+    assert [e.path for e in errors_of(error_of(base))] == ["defaults.driver"]
+
+
+def test_a_huge_bad_value_is_cut(base):
+    base["run"]["duration_s"] = "x" * 100_000
+    line = str(error_of(base))
+    assert len(line) < 300 and "100002 characters" in line and line.startswith("run.duration_s: bad value 'xxx")
+
+
+def test_duplicate_ground_node_id_names_its_key(base):
+    base["ground_nodes"] = [{"id": "u1", "position": [0, 0, 0]}, {"id": "u1", "position": [5, 0, 0]}]
+    err = error_of(base)
+    assert str(err).startswith("ground_nodes[1].id: ground node id 'u1' is already used")
+    assert len(str(err)) < 200  # not the whole configuration
+
+
+# -- the geofence and the origin ---------------------------------------------------------
+
+PENTAGRAM = [[10 * math.cos(math.pi / 2 + k * 4 * math.pi / 5), 10 * math.sin(math.pi / 2 + k * 4 * math.pi / 5)]
+             for k in range(5)]
+
+
+@pytest.mark.parametrize("polygon, rule", [
+    (PENTAGRAM, "world.geofence.polygon: edges 0-1 and 2-3 cross (expected a simple polygon"),
+    ([[0, 0], [0, 0], [0, 0]], "world.geofence.polygon: vertices 0 and 1 are the same point (0, 0)"),
+    ([[0, 0], [5, 0], [10, 0]], "world.geofence.polygon: has zero area: all its vertices lie on one line"),
+    ([[0, 0], [math.nan, 0], [0, 10]], "world.geofence.polygon: vertex 1 has a non-finite coordinate (nan, 0)"),
+    ([[0, 0], [10, 0], [10, 10], [0, 10], [10, 0]], "world.geofence.polygon: vertices 1 and 4 are the same point"),
+])
+def test_a_geofence_must_be_a_simple_polygon(base, polygon, rule):
+    base["world"]["geofence"]["polygon"] = polygon
+    err = error_of(base)
+    assert err.path == "world.geofence.polygon" and str(err).startswith(rule)
+
+
+def test_a_nan_vertex_in_yaml_is_refused(tmp_path):
+    text = EXAMPLE.read_text().replace("polygon: [[-10, -10], [50, -10]", "polygon: [[-10, -10], [.nan, -10]")
+    assert ".nan" in text
+    (tmp_path / "c.yaml").write_text(text)
+    with pytest.raises(ConfigError, match=r"^world\.geofence\.polygon: vertex 1 has a non-finite coordinate"):
+        load_config(tmp_path / "c.yaml")
+
+
+def _degrees(origin, local):
+    import pymap3d
+
+    return [list(pymap3d.enu2geodetic(x, y, 0.0, origin["lat_deg"], origin["lon_deg"], origin["alt_m"])[:2])
+            for x, y in local]
+
+
+def test_a_geodetic_geofence_must_be_simple_once_projected(base):
+    origin = base["world"]["origin"]
+    base["world"]["geofence"].update(frame="geodetic", polygon=_degrees(origin, PENTAGRAM))
+    err = error_of(base)
+    assert err.path == "world.geofence.polygon"
+    assert str(err).startswith("world.geofence.polygon: edges 0-1 and 2-3 cross (expected a simple polygon")
+    base["world"]["geofence"]["polygon"] = [[-35.36, 149.16], [math.nan, 149.17], [-35.37, 149.17]]
+    assert str(error_of(base)).startswith("world.geofence.polygon: vertex 1 (nan, 149.17) is not a latitude")
+    base["world"]["geofence"]["polygon"] = [[-35.36, 149.16], [-135.36, 149.17], [-35.37, 149.17]]
+    assert error_of(base).path == "world.geofence.polygon"
+
+
+def test_a_geodetic_geofence_across_the_antimeridian_is_valid(base):
+    origin = {"lat_deg": 0.0, "lon_deg": 180.0, "alt_m": 0.0}
+    base["world"]["origin"] = origin
+    base["world"]["geofence"].update(frame="geodetic", polygon=_degrees(origin, [[-10, -10], [50, -10], [50, 40],
+                                                                                 [-10, 40]]))
+    assert {round(p[1]) for p in base["world"]["geofence"]["polygon"]} == {180, -180}
+    assert parse_config(base).world.geofence.frame == "geodetic"
+
+
+@pytest.mark.parametrize("key, value", [("lat_deg", math.nan), ("lon_deg", math.inf), ("alt_m", math.nan),
+                                        ("geoid_separation_m", math.nan), ("geoid_separation_m", 470.0)])
+def test_the_origin_must_be_finite_and_plausible(base, key, value):
+    base["world"]["origin"][key] = value
+    err = error_of(base)
+    assert err.path == f"world.origin.{key}" and str(err).startswith(f"world.origin.{key}: bad value")
+
+
+def test_the_origin_altitude_is_amsl_with_a_geoid_separation(base):
+    cfg = parse_config(base)
+    assert cfg.world.origin.geoid_separation_m == 0.0
+    base["world"]["origin"]["geoid_separation_m"] = 19.5
+    assert parse_config(base).world.origin.geoid_separation_m == 19.5
 
 
 def test_manual_autonomy_needs_real_time(base):
