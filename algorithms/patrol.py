@@ -2,15 +2,19 @@
 
 The smallest complete algorithm: goto, arrival, recorder, and riding out the
 gate (when Autonomy Mode goes off it waits and resumes from where it was).
+A vehicle whose command is refused for another reason (outside the fence,
+refused by the autopilot) stops patrolling; the others carry on, and the run
+ends with that error only when no vehicle is left patrolling.
 """
 
 from __future__ import annotations
 
-import asyncio
-
 from pydantic import BaseModel, ConfigDict, Field
 
-from hail import Algorithm, AlgorithmContext, CommandCancelled, CommandRejected, Reason
+from hail import Algorithm, AlgorithmContext, CommandRejected, HailError
+
+from .autonomy import gate_closed, wait_for_autonomy
+from .tasks import run_programs
 
 
 class PatrolParams(BaseModel):
@@ -19,6 +23,7 @@ class PatrolParams(BaseModel):
     speed_m_s: float = Field(gt=0)
     tolerance_m: float = Field(default=0.2, gt=0)
     leg_timeout_s: float = Field(default=600.0, gt=0)
+    gate_retry_s: float = Field(default=1.0, gt=0)  # a leg refused while Autonomy Mode still reads on: retry after
 
 
 class Patrol(Algorithm):
@@ -28,11 +33,21 @@ class Patrol(Algorithm):
         super().__init__(params)
         self.arrivals: dict[str, int] = {}
         self.rejections: dict[str, int] = {}
+        self.stopped: dict[str, HailError] = {}
 
     async def run(self, ctx: AlgorithmContext) -> None:
         n = len(ctx.agents)
-        await asyncio.gather(*(self._patrol(ctx, agent, k * len(self.params.waypoints) // n)
-                               for k, agent in enumerate(ctx.agents)))
+        await run_programs((f"patrol-{agent.id}", self._patrol_or_stop(ctx, agent, k * len(self.params.waypoints) // n))
+                           for k, agent in enumerate(ctx.agents))
+
+    async def _patrol_or_stop(self, ctx: AlgorithmContext, agent, first: int) -> None:
+        try:
+            await self._patrol(ctx, agent, first)
+        except HailError as exc:
+            self.stopped[agent.id] = exc
+            ctx.recorder.record("patrol_stopped", str(exc), agent.id)
+            if len(self.stopped) == len(ctx.agents):
+                raise  # nobody left patrolling
 
     async def _patrol(self, ctx: AlgorithmContext, agent, first: int) -> None:
         p = self.params
@@ -46,12 +61,12 @@ class Patrol(Algorithm):
                 cmd = await agent.goto((x, y, altitude_m), speed_m_s=p.speed_m_s)
                 ctx.recorder.record("requested_speed_m_s", p.speed_m_s, agent.id)
                 await cmd.arrived(p.tolerance_m, p.leg_timeout_s)
-            except (CommandCancelled, CommandRejected) as exc:
+            except CommandRejected as exc:
                 self.rejections[exc.reason.value] = self.rejections.get(exc.reason.value, 0) + 1
-                if exc.reason not in (Reason.CANCELLED, Reason.NOT_AUTONOMOUS, Reason.NOT_READY):
+                if not gate_closed(exc):
                     raise
-                await agent.wait_autonomous()
-                continue
+                await wait_for_autonomy(agent, p.gate_retry_s)
+                continue  # the same waypoint again
             self.arrivals[agent.id] += 1
             ctx.recorder.record("waypoint", i % len(p.waypoints), agent.id)
             i += 1
@@ -60,4 +75,6 @@ class Patrol(Algorithm):
         out = {"arrivals": dict(self.arrivals), "total_arrivals": sum(self.arrivals.values())}
         if self.rejections:
             out["rejections"] = dict(self.rejections)
+        if self.stopped:
+            out["stopped"] = {vid: str(exc) for vid, exc in self.stopped.items()}
         return out

@@ -14,6 +14,8 @@ import numpy as np
 
 from .agent import MobilityAgent
 from .bounds import Bounds
+from .comms import Medium, Radio
+from .errors import ConfigError
 from .frames import Frame
 from .recorder import Recorder
 
@@ -28,13 +30,19 @@ class AlgorithmContext:
     rng: np.random.Generator
     duration_s: float
     params: Any
-    comms: Any = None  # hail.comms.Medium: radios for ground nodes and vehicles
+    comms: Medium | None = None  # radios for ground nodes and vehicles; node programs use ``radio(id)``
 
     def agent(self, vehicle_id: str) -> MobilityAgent:
         for a in self.agents:
             if a.id == vehicle_id:
                 return a
         raise KeyError(vehicle_id)
+
+    def radio(self, node_id: str) -> Radio:
+        """The radio of a ground node or vehicle: how a node program reaches the medium."""
+        if self.comms is None:
+            raise ConfigError("world.comms", "this run has no radio medium")
+        return self.comms.radio(node_id)
 
 
 class Algorithm:

@@ -1,11 +1,18 @@
 """The comms API: ground nodes and vehicles exchange messages over a radio medium.
 
 A *link model* decides who can hear whom from positions: ``DiskLink`` (a fixed
-range) or ``LogNormalShadowing`` (802.11-like fading, seeded). The in-process
-``Medium`` delivers messages between the ``Radio`` of each node on the running
-loop's clock, after an optional link-association delay. A node program only
-uses its ``Radio`` (send, request, receive, reply), so the same program can
-later run as its own process over a real transport.
+range) or ``LogNormalShadowing`` (802.11-like fading, seeded). A ``Medium`` is
+the interface a node program sees: it attaches radios, hands a node its
+``Radio`` and answers whether two nodes can reach each other now.
+``InProcessMedium`` implements it on the running loop's clock, after an
+optional link-association delay; a message bus between processes can
+implement it the same way. A node program only uses its ``Radio`` (send,
+request, receive, reply), so the same program runs over either.
+
+Observing is not transmitting: ``can_reach`` and ``neighbours`` evaluate the
+link model's median link (``LinkModel.in_range``: no fading drawn), so
+watching a run (a GUI, a log) never consumes the random numbers that decide
+deliveries, and cannot change the run's results. Only a transmission draws.
 """
 
 from __future__ import annotations
@@ -13,6 +20,7 @@ from __future__ import annotations
 import asyncio
 import itertools
 import math
+from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from typing import Any, Callable, Protocol
 
@@ -37,7 +45,16 @@ class Message:
 
 
 class LinkModel(Protocol):
-    def hears(self, a: Vec3, b: Vec3, rng: np.random.Generator) -> bool: ...
+    range_m: float
+
+    def hears(self, a: Vec3, b: Vec3, rng: np.random.Generator) -> bool:
+        """Whether one transmission from ``a`` reaches ``b`` (may draw from ``rng``)."""
+        ...
+
+    def in_range(self, a: Vec3, b: Vec3) -> bool:
+        """Whether the median link is up: a transmission would get through at least half the time.
+        Never draws: this is what observers see."""
+        ...
 
 
 def _distance(a: Vec3, b: Vec3, horizontal: bool) -> float:
@@ -55,6 +72,9 @@ class DiskLink:
     horizontal: bool = True
 
     def hears(self, a: Vec3, b: Vec3, rng: np.random.Generator) -> bool:
+        return self.in_range(a, b)
+
+    def in_range(self, a: Vec3, b: Vec3) -> bool:
         return _distance(a, b, self.horizontal) <= self.range_m * (1 + 1e-9)
 
 
@@ -72,10 +92,16 @@ class LogNormalShadowing:
     sigma_db: float = 4.0
     horizontal: bool = True
 
-    def hears(self, a: Vec3, b: Vec3, rng: np.random.Generator) -> bool:
+    def margin_db(self, a: Vec3, b: Vec3) -> float:
+        """The median margin over the threshold (no shadowing)."""
         d = max(_distance(a, b, self.horizontal), 1e-6)
-        margin_db = -10.0 * self.path_loss_exponent * math.log10(d / self.range_m)
-        return margin_db + rng.normal(0.0, self.sigma_db) >= 0.0
+        return -10.0 * self.path_loss_exponent * math.log10(d / self.range_m)
+
+    def hears(self, a: Vec3, b: Vec3, rng: np.random.Generator) -> bool:
+        return self.margin_db(a, b) + rng.normal(0.0, self.sigma_db) >= 0.0
+
+    def in_range(self, a: Vec3, b: Vec3) -> bool:
+        return self.margin_db(a, b) >= 0.0  # the median of the shadowing is 0 dB: heard half the time at range_m
 
 
 def link_model(model: str, range_m: float, **kw) -> LinkModel:
@@ -87,26 +113,77 @@ def link_model(model: str, range_m: float, **kw) -> LinkModel:
     raise ConfigError("world.comms.model", f"unknown link model '{model}'", model, "disk or lognormal")
 
 
-class Radio:
-    """One node's radio. Created by ``Medium.attach``."""
+class Medium(ABC):
+    """What a node program may use of the radio medium.
 
-    def __init__(self, medium: "Medium", node_id: str, position: PositionFn, ground: bool):
-        self.medium = medium
+    An implementation owns the radios and carries their messages: ``InProcessMedium`` on the
+    running loop; a bus between processes next. ``transmit`` is the radios' way in (node programs
+    call ``Radio.send``/``request``); ``Radio._deliver`` is the way out.
+    """
+
+    @abstractmethod
+    def attach(self, node_id: str, position: PositionFn, ground: bool = False) -> "Radio":
+        """Give ``node_id`` a radio that hears at ``position()``; ground nodes may not hear each other."""
+
+    @abstractmethod
+    def radio(self, node_id: str) -> "Radio":
+        """The radio attached for ``node_id`` (``ConfigError`` when there is none)."""
+
+    @abstractmethod
+    def nodes(self) -> list[str]:
+        """Every attached node, in attachment order."""
+
+    @abstractmethod
+    def can_reach(self, a: str, b: str) -> bool:
+        """Whether ``a`` can reach ``b`` now (the median link). An observation: never changes a run."""
+
+    def neighbours(self, node_id: str) -> list[str]:
+        """The nodes ``node_id`` can reach now, in attachment order (an observation, like ``can_reach``)."""
+        return [n for n in self.nodes() if n != node_id and self.can_reach(node_id, n)]
+
+    @property
+    @abstractmethod
+    def range_m(self) -> float:
+        """The link's nominal range: always heard within it on a disk, half the time at it with fading."""
+
+    @property
+    @abstractmethod
+    def association_delay_s(self) -> float:
+        """Link set-up time before a request is delivered (replies are not delayed)."""
+
+    @abstractmethod
+    def transmit(self, sender: "Radio", to: str, kind: str, payload: Any, reply_to: int | None) -> "Message | None":
+        """Carry one message from ``sender``; the message, or None when ``to`` did not hear it."""
+
+
+class Radio:
+    """One node's radio. Created by ``Medium.attach``; the only thing a node program holds."""
+
+    def __init__(self, medium: Medium, node_id: str, position: PositionFn, ground: bool):
+        self._medium = medium
         self.id = node_id
         self.position = position
         self.ground = ground
         self._inbox: asyncio.Queue[Message] = asyncio.Queue()
         self._waiting: dict[int, asyncio.Future] = {}
 
+    @property
+    def range_m(self) -> float:
+        return self._medium.range_m
+
+    @property
+    def association_delay_s(self) -> float:
+        return self._medium.association_delay_s
+
     def can_reach(self, other: str) -> bool:
-        return self.medium.link_up(self.id, other)
+        return self._medium.can_reach(self.id, other)
 
     def neighbours(self) -> list[str]:
-        return [n for n in self.medium.radios if n != self.id and self.medium.link_up(self.id, n)]
+        return self._medium.neighbours(self.id)
 
     def send(self, to: str, kind: str, payload: Any = None, reply_to: int | None = None) -> Message | None:
         """Transmit one message; returns it, or None when ``to`` cannot hear us now."""
-        return self.medium.transmit(self, to, kind, payload, reply_to)
+        return self._medium.transmit(self, to, kind, payload, reply_to)
 
     def reply(self, request: Message, kind: str, payload: Any = None) -> Message | None:
         return self.send(request.sender, kind, payload, reply_to=request.msg_id)
@@ -165,45 +242,69 @@ def _expire(fut: asyncio.Future, expired: list) -> None:
         fut.set_result(None)
 
 
-class Medium:
+class InProcessMedium(Medium):
     """In-process radio medium: positions in, deliveries out, on the loop's clock.
 
     ``association_delay_s`` models link set-up at each exchange (the paper blames
     Wi-Fi connection time for part of its emulation excess); ground nodes do not
-    hear each other unless ``ground_to_ground``.
+    hear each other unless ``ground_to_ground``. Only ``transmit`` draws from
+    ``rng`` (the delivery stream); observations evaluate the median link.
     """
 
     def __init__(self, link: LinkModel, rng: np.random.Generator | None = None, association_delay_s: float = 0.0,
                  ground_to_ground: bool = False):
         self.link = link
-        self.rng = rng if rng is not None else np.random.default_rng(0)
-        self.association_delay_s = association_delay_s
+        self._rng = rng if rng is not None else np.random.default_rng(0)
+        self._association_delay_s = float(association_delay_s)
         self.ground_to_ground = ground_to_ground
-        self.radios: dict[str, Radio] = {}
+        self._radios: dict[str, Radio] = {}
         self._ids = itertools.count(1)
         self.sent = self.delivered = 0
 
+    @property
+    def range_m(self) -> float:
+        return self.link.range_m
+
+    @property
+    def association_delay_s(self) -> float:
+        return self._association_delay_s
+
     def attach(self, node_id: str, position: PositionFn, ground: bool = False) -> Radio:
-        if node_id in self.radios:
+        if node_id in self._radios:
             raise ValueError(f"radio '{node_id}' already attached")
         radio = Radio(self, node_id, position, ground)
-        self.radios[node_id] = radio
+        self._radios[node_id] = radio
         return radio
 
-    def link_up(self, a: str, b: str) -> bool:
-        ra, rb = self.radios.get(a), self.radios.get(b)
+    def radio(self, node_id: str) -> Radio:
+        try:
+            return self._radios[node_id]
+        except KeyError:
+            raise ConfigError("", f"no radio is attached for '{node_id}'", node_id,
+                              f"one of {', '.join(self._radios) or 'no nodes'}") from None
+
+    def nodes(self) -> list[str]:
+        return list(self._radios)
+
+    def _pair(self, a: str, b: str) -> tuple[Radio, Radio] | None:
+        ra, rb = self._radios.get(a), self._radios.get(b)
         if ra is None or rb is None or (ra.ground and rb.ground and not self.ground_to_ground):
-            return False
-        return self.link.hears(ra.position(), rb.position(), self.rng)
+            return None
+        return ra, rb
+
+    def can_reach(self, a: str, b: str) -> bool:
+        pair = self._pair(a, b)
+        return pair is not None and self.link.in_range(pair[0].position(), pair[1].position())
 
     def transmit(self, sender: Radio, to: str, kind: str, payload: Any, reply_to: int | None) -> Message | None:
         self.sent += 1
-        if not self.link_up(sender.id, to):
+        pair = self._pair(sender.id, to)
+        if pair is None or not self.link.hears(pair[0].position(), pair[1].position(), self._rng):
             return None
         msg = Message(next(self._ids), sender.id, to, kind, payload, clock.now(), reply_to)
-        receiver = self.radios[to]
+        receiver = pair[1]
         self.delivered += 1
-        delay_s = self.association_delay_s if reply_to is None else 0.0
+        delay_s = self._association_delay_s if reply_to is None else 0.0
         if delay_s > 0:
             asyncio.get_running_loop().call_later(delay_s, receiver._deliver, msg)
         else:

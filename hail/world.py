@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from .bounds import Bounds, Geofence, Limits
-from .comms import Medium, link_model
+from .comms import InProcessMedium, Medium, link_model
 from .config import Config
 from .errors import ConfigError
 from .frames import Frame
@@ -35,11 +35,14 @@ def bounds_of(cfg: Config, frame: Frame) -> Bounds:
 
 
 def medium_of(cfg: Config, swarm, rng: np.random.Generator) -> Medium:
-    """The radio medium with a radio for every ground node and vehicle (vehicles hear at their live position)."""
+    """The radio medium with a radio for every ground node and vehicle (vehicles hear at their live position).
+
+    Its delivery stream is drawn from the run's generator here, once; observations never draw from it."""
     c = cfg.world.comms
     link = link_model(c.model, c.range_m, horizontal=c.horizontal, path_loss_exponent=c.path_loss_exponent,
                       sigma_db=c.sigma_db)
-    medium = Medium(link, np.random.default_rng(rng.integers(2**63)), c.association_delay_s, c.ground_to_ground)
+    medium = InProcessMedium(link, np.random.default_rng(rng.integers(2**63)), c.association_delay_s,
+                             c.ground_to_ground)
     for node in cfg.ground_nodes:
         pos = tuple(node.position)
         medium.attach(node.id, lambda p=pos: p, ground=True)

@@ -1,5 +1,6 @@
-"""The comms API: link models (disk, log-normal shadowing), the in-process medium (delivery, request and
-reply, association delay, ground-to-ground isolation, errors) and the medium a configuration builds."""
+"""The comms API: link models (disk, log-normal shadowing), the medium interface and its in-process
+implementation (delivery, request and reply, association delay, ground-to-ground isolation, errors,
+observations that never draw), and the medium a configuration builds."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import pytest
 
 import hail
 from hail import ConfigError, LinkError, clock
-from hail.comms import DiskLink, LogNormalShadowing, Medium, Message, link_model
+from hail.comms import DiskLink, InProcessMedium, LogNormalShadowing, Medium, Message, Radio, link_model
 from hail.world import medium_of
 
 RNG = np.random.default_rng(0)  # the disk model ignores it
@@ -110,7 +111,7 @@ def test_link_model_factory():
 
 def two_nodes(link=None, **kw):
     """A ground node at the origin and a ferry whose position the test moves."""
-    medium = Medium(link or DiskLink(1.0), **kw)
+    medium = InProcessMedium(link or DiskLink(1.0), **kw)
     ferry_at = [(0.5, 0.0, 2.0)]
     ground = medium.attach("user1", lambda: (0.0, 0.0, 0.0), ground=True)
     ferry = medium.attach("ferry1", lambda: ferry_at[0])
@@ -147,8 +148,10 @@ async def test_send_out_of_range_returns_none_and_delivers_nothing():
     assert ground._inbox.empty() and ferry._inbox.empty()
     assert (medium.sent, medium.delivered) == (3, 0)
     ferry_at[0] = (0.0, 0.9, 10.0)  # back in range (horizontally)
-    assert ferry.send("user1", "hello") is not None
-    assert (await clock.wait_for(ground.receive(), 1.0)).kind == "hello"
+    sent = ferry.send("user1", "hello", [7])
+    got = await clock.wait_for(ground.receive(), 1.0)
+    assert got is sent and (got.sender, got.receiver, got.kind, got.payload) == ("ferry1", "user1", "hello", [7])
+    assert (medium.sent, medium.delivered) == (4, 1)
 
 
 async def test_request_reply_round_trip():
@@ -199,11 +202,11 @@ async def test_a_request_times_out_when_the_delay_exceeds_its_timeout():
 
 
 async def test_ground_nodes_do_not_hear_each_other():
-    medium = Medium(DiskLink(10.0))
+    medium = InProcessMedium(DiskLink(10.0))
     a = medium.attach("user1", lambda: (0.0, 0.0, 0.0), ground=True)
     b = medium.attach("user2", lambda: (0.0, 0.0, 0.0), ground=True)  # even co-located
     f = medium.attach("ferry1", lambda: (1.0, 0.0, 2.0))
-    assert not medium.link_up("user1", "user2")
+    assert not medium.can_reach("user1", "user2")
     assert a.send("user2", "hi") is None
     assert sorted(a.neighbours()) == ["ferry1"] and sorted(f.neighbours()) == ["user1", "user2"]
     with pytest.raises(LinkError):
@@ -212,17 +215,19 @@ async def test_ground_nodes_do_not_hear_each_other():
     assert b._inbox.empty()
     # Vehicles hear each other: only ground-to-ground is cut.
     g = medium.attach("ferry2", lambda: (2.0, 0.0, 3.0))
-    assert medium.link_up("ferry1", "ferry2")
-    assert g.send("ferry1", "hi") is not None
+    assert medium.can_reach("ferry1", "ferry2")
+    sent = g.send("ferry1", "hi")
+    assert await clock.wait_for(f.receive(), 1.0) is sent and (sent.sender, sent.kind) == ("ferry2", "hi")
 
 
 async def test_ground_to_ground_when_configured():
-    medium = Medium(DiskLink(10.0), ground_to_ground=True)
+    medium = InProcessMedium(DiskLink(10.0), ground_to_ground=True)
     a = medium.attach("user1", lambda: (0.0, 0.0, 0.0), ground=True)
     b = medium.attach("user2", lambda: (5.0, 0.0, 0.0), ground=True)
     medium.attach("user3", lambda: (50.0, 0.0, 0.0), ground=True)
-    assert a.send("user2", "hi") is not None
-    assert (await clock.wait_for(b.receive(), 1.0)).sender == "user1"
+    sent = a.send("user2", "hi", 3)
+    got = await clock.wait_for(b.receive(), 1.0)
+    assert got is sent and (got.sender, got.receiver, got.payload) == ("user1", "user2", 3)
     assert a.send("user3", "hi") is None  # range still applies
     assert a.neighbours() == ["user2"]
 
@@ -254,7 +259,7 @@ async def test_request_timeout_raises_link_error_after_exactly_the_timeout():
 
 
 async def test_duplicate_radio_is_refused():
-    medium = Medium(DiskLink(1.0))
+    medium = InProcessMedium(DiskLink(1.0))
     medium.attach("a", lambda: (0, 0, 0))
     with pytest.raises(ValueError):
         medium.attach("a", lambda: (0, 0, 0))
@@ -262,14 +267,66 @@ async def test_duplicate_radio_is_refused():
 
 async def test_lognormal_medium_is_seeded():
     def pattern(seed):
-        medium = Medium(LogNormalShadowing(1.0), np.random.default_rng(seed))
+        medium = InProcessMedium(LogNormalShadowing(1.0), np.random.default_rng(seed))
         medium.attach("g", lambda: (0.0, 0.0, 0.0), ground=True)
-        medium.attach("f", lambda: (1.0, 0.0, 0.0))
-        return [medium.link_up("f", "g") for _ in range(300)]
+        f = medium.attach("f", lambda: (1.0, 0.0, 0.0))
+        return [f.send("g", "x") is not None for _ in range(300)]
 
     assert pattern(5) == pattern(5)
     assert pattern(5) != pattern(6)
     assert 0.4 < sum(pattern(5)) / 300 < 0.6
+
+
+# -- the interface, and observations that never draw ---------------------------------------------
+
+
+def test_medium_is_an_interface():
+    with pytest.raises(TypeError):
+        Medium()
+    assert issubclass(InProcessMedium, Medium)
+    abstract = Medium.__abstractmethods__
+    assert {"attach", "radio", "nodes", "can_reach", "range_m", "association_delay_s", "transmit"} <= abstract
+
+
+def test_radio_and_medium_expose_the_link_read_only():
+    medium = InProcessMedium(LogNormalShadowing(40.0), association_delay_s=2.5)
+    radio = medium.attach("ferry1", lambda: (0.0, 0.0, 0.0))
+    assert (medium.range_m, medium.association_delay_s) == (40.0, 2.5)
+    assert (radio.range_m, radio.association_delay_s) == (40.0, 2.5)
+    with pytest.raises(AttributeError):
+        radio.association_delay_s = 0.0
+    with pytest.raises(AttributeError):
+        medium.range_m = 1.0
+    assert medium.radio("ferry1") is radio and medium.nodes() == ["ferry1"]
+    with pytest.raises(ConfigError, match="no radio is attached for 'ghost'"):
+        medium.radio("ghost")
+    assert not hasattr(radio, "medium")  # a node program holds its radio, not the medium
+
+
+@pytest.mark.parametrize("d, heard", [(39.0, True), (40.0, True), (40.01, False), (80.0, False)])
+def test_lognormal_observation_is_the_median_link(d, heard):
+    """``can_reach`` answers for the median link: up while the path-loss margin is >= 0 dB, i.e. while
+    a transmission gets through at least half the time (exactly half at the range)."""
+    link = LogNormalShadowing(40.0, sigma_db=6.0)
+    medium = InProcessMedium(link, np.random.default_rng(0))
+    medium.attach("g", lambda: (0.0, 0.0, 0.0), ground=True)
+    f = medium.attach("f", lambda: (d, 0.0, 3.0))
+    assert [medium.can_reach("f", "g") for _ in range(50)] == [heard] * 50  # the same answer every time
+    assert f.neighbours() == (["g"] if heard else [])
+    assert (expected_fraction(link, d) >= 0.5) == heard
+
+
+async def test_observations_never_draw_from_the_delivery_stream():
+    rng = np.random.default_rng(11)
+    medium = InProcessMedium(LogNormalShadowing(1.0), rng)
+    medium.attach("g", lambda: (0.0, 0.0, 0.0), ground=True)
+    f = medium.attach("f", lambda: (1.0, 0.0, 0.0))
+    before = rng.bit_generator.state
+    for _ in range(100):
+        medium.can_reach("f", "g"), f.can_reach("g"), f.neighbours(), medium.neighbours("g")
+    assert rng.bit_generator.state == before
+    f.send("g", "x")  # a transmission draws: the stream is the one deliveries use
+    assert rng.bit_generator.state != before
 
 
 # -- the medium a configuration builds ----------------------------------------------------------
@@ -294,12 +351,13 @@ def test_medium_of_a_configuration():
 
     vehicle = FakeVehicle()
     medium = medium_of(cfg, [vehicle], np.random.default_rng(0))
+    assert isinstance(medium, Medium)
     assert medium.link == DiskLink(0.2, True)
-    assert medium.association_delay_s == 1.5 and not medium.ground_to_ground
-    assert sorted(medium.radios) == ["ferry1", "user1", "user2"]
-    assert medium.radios["user1"].ground and medium.radios["user2"].ground and not medium.radios["ferry1"].ground
-    assert medium.radios["user2"].position() == (0.0, 6.0, 0.0)
-    assert medium.link_up("ferry1", "user2") and not medium.link_up("ferry1", "user1")
+    assert medium.range_m == 0.2 and medium.association_delay_s == 1.5 and not medium.ground_to_ground
+    assert medium.nodes() == ["user1", "user2", "ferry1"]
+    assert medium.radio("user1").ground and medium.radio("user2").ground and not medium.radio("ferry1").ground
+    assert medium.radio("user2").position() == (0.0, 6.0, 0.0)
+    assert medium.can_reach("ferry1", "user2") and not medium.can_reach("ferry1", "user1")
     vehicle.state = SimpleNamespace(position=hail.Vec3(0.1, 0.1, 1.0))  # the radio follows the live state
-    assert medium.link_up("ferry1", "user1") and not medium.link_up("ferry1", "user2")
-    assert not medium.link_up("user1", "user2")
+    assert medium.can_reach("ferry1", "user1") and not medium.can_reach("ferry1", "user2")
+    assert not medium.can_reach("user1", "user2")

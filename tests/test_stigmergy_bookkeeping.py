@@ -300,10 +300,10 @@ class ScriptedLink:
 def exchange_setup(script, association_delay_s=0.0, **params):
     from hail_algorithms.stigmergy import StigmergyParams
     from hail_algorithms.stigmergy.nodes import Ferry, UserNode
-    from hail.comms import Medium
+    from hail.comms import InProcessMedium
 
     link = ScriptedLink(script)
-    medium = Medium(link, association_delay_s=association_delay_s)
+    medium = InProcessMedium(link, association_delay_s=association_delay_s)
     user_radio = medium.attach("user1", lambda: (0.0, 0.0, 0.0), ground=True)
     ferry_radio = medium.attach("ferry1", lambda: (0.0, 0.0, 2.0))
     p = StigmergyParams(s_min=0.1, s_max=0.5, decay_s=45.0, **params)

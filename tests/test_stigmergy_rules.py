@@ -188,9 +188,11 @@ def mock_run(request):
     registry.register(registry.DRIVERS, "test-rules-recording-mock", RecordingMock)
     RecordingMock.instances.clear()
     data = yaml.safe_load(EXAMPLE.read_text())
-    # The mock starts on the ground whatever its start altitude: the launch takes it to its layer.
+    # The ferries start on the ground: the launch takes each to its layer.
     data["defaults"] = {"driver": "test-rules-recording-mock", "options": {"telemetry_period_s": 0.05}}
     data["vehicles"] = data["vehicles"][:len(scenario["initial_speeds"])]
+    for v in data["vehicles"]:
+        v["start"] = [v["start"][0], v["start"][1], 0.0]
     data["algorithm"]["params"].update(scenario)
     data["run"].update(duration_s=600, autonomy="when_ready")
     data["run"]["launch"] = {"altitude_m": 1.0, "separation_m": 1.0, "stagger_s": 2.0}

@@ -3,6 +3,7 @@ the simulator and on the mock driver."""
 
 from __future__ import annotations
 
+import asyncio
 import json
 from collections import defaultdict
 from pathlib import Path
@@ -246,3 +247,67 @@ def test_example_with_lognormal_shadowing_on_the_mock_driver():
     assert retried > 0, "no exchange was retried: the test did not exercise a lossy link"
     assert result.algorithm["contacts"] > 50
     assert result.algorithm["final_speed"] == pytest.approx(result.algorithm["predicted"]["final_speed"], abs=0.03)
+
+
+# -- watching the links does not change the run -------------------------------------------------------
+
+
+class WatchedStigmergy(Stigmergy):
+    """Stigmergy with an observer beside it, like a GUI drawing who hears whom: on every state of every
+    vehicle it asks the medium ``neighbours`` of every node and ``can_reach`` for every pair."""
+
+    instances: ClassVar[list] = []
+    observe: ClassVar[bool] = True
+
+    def __init__(self, params):
+        super().__init__(params)
+        self.answers = {True: 0, False: 0}
+        WatchedStigmergy.instances.append(self)
+
+    async def run(self, ctx):
+        self.medium = ctx.comms
+        async with asyncio.TaskGroup() as tg:
+            for agent in ctx.agents:
+                tg.create_task(self._watch(ctx, agent))
+            await super().run(ctx)
+
+    async def _watch(self, ctx, agent):
+        nodes = ctx.comms.nodes()
+        async for _ in agent.states():  # the same subscription with or without observing
+            if not self.observe:
+                continue
+            for a in nodes:
+                ctx.comms.neighbours(a)
+                for b in nodes:
+                    for _ in range(3):
+                        self.answers[ctx.radio(a).can_reach(b)] += 1
+
+
+class UnwatchedStigmergy(WatchedStigmergy):
+    observe = False
+
+
+def lognormal_run(name, cls):
+    registry.register(registry.ALGORITHMS, name, cls)
+    WatchedStigmergy.instances.clear()
+    cfg = hail.load_config(EXAMPLE, {"defaults.driver": "mock", "world.comms.model": "lognormal",
+                                     "world.comms.sigma_db": 6.0, "algorithm.name": name, "run.duration_s": 600})
+    result = hail.run(cfg)
+    (algo,) = WatchedStigmergy.instances
+    return result, algo
+
+
+def test_observing_the_links_leaves_a_lognormal_run_bit_identical():
+    plain, quiet = lognormal_run("test-runs-unwatched", UnwatchedStigmergy)
+    watched, seen = lognormal_run("test-runs-watched", WatchedStigmergy)
+    assert plain.stopped_by == watched.stopped_by == "duration"
+    assert quiet.answers == {True: 0, False: 0}
+    assert seen.answers[True] > 1000 and seen.answers[False] > 1000  # it watched, and links came and went
+    assert watched.algorithm == plain.algorithm  # the summary, dissemination times and all
+    assert [f.contacts for f in seen.ferries] == [f.contacts for f in quiet.ferries]
+    assert [u.visits for u in seen.users] == [u.visits for u in quiet.users]
+    assert seen.log.rows == quiet.log.rows  # every delivery, when and to whom
+    assert (seen.medium.sent, seen.medium.delivered) == (quiet.medium.sent, quiet.medium.delivered)
+    assert seen.medium.delivered < seen.medium.sent  # the fading did lose transmissions
+    for name in ("pheromone", "requested_speed_m_s"):
+        assert watched.recorder.series(name) == plain.recorder.series(name)

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import asyncio
 import math
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from hail import Algorithm, AlgorithmContext, clock
 
+from ..tasks import run_programs
 from . import metrics
 from .analysis import predict
 from .datastore import DeliveryLog
@@ -29,6 +29,7 @@ class StigmergyParams(BaseModel):
     leg_timeout_s: float = Field(default=3600.0, gt=0)
     exchange_timeout_s: float = Field(default=30.0, gt=0)
     exchange_retry_s: float = Field(default=1.0, gt=0)  # a lost visit is retried (after the association delay)
+    gate_retry_s: float = Field(default=1.0, gt=0)  # a leg refused while Autonomy Mode still reads on: retry after
 
     @model_validator(mode="after")
     def _order(self):
@@ -79,23 +80,26 @@ class Stigmergy(Algorithm):
         speeds = p.initial_speeds or [float(ctx.rng.uniform(p.s_min, p.s_max)) for _ in ctx.agents]
         if len(speeds) != len(ctx.agents):
             raise ValueError(f"initial_speeds has {len(speeds)} entries for {len(ctx.agents)} ferries")
-        tolerance_m = p.arrival_tolerance_m or getattr(ctx.comms.link, "range_m", 0.5)
+        tolerance_m = p.arrival_tolerance_m or ctx.comms.range_m
         self.ferries = [
-            Ferry(agent, ctx.comms.radios[agent.id], route, first_user(self.polygon, agent.state.position[:2]),
+            Ferry(agent, ctx.radio(agent.id), route, first_user(self.polygon, agent.state.position[:2]),
                   speed, p, ctx.recorder, tolerance_m)
             for agent, speed in zip(ctx.agents, speeds)
         ]
-        tasks = [asyncio.ensure_future(u.run(ctx.comms.radios[uid])) for u, (uid, _) in zip(self.users, route)]
-        tasks += [asyncio.ensure_future(f.run()) for f in self.ferries]
         try:
-            await asyncio.gather(*tasks)
+            await run_programs([(f"stigmergy-{uid}", user.run(ctx.radio(uid)))
+                                for user, (uid, _) in zip(self.users, route)]
+                               + [(f"stigmergy-{f.agent.id}", self._ferry(f)) for f in self.ferries])
         finally:
             # The run's end: where the ferries are now, before the runner holds them.
             self.end_positions = [metrics.route_position(self.polygon, f.next_user, f.agent.state.position[:2])
                                   for f in self.ferries]
             self.duration_s = clock.now()
-            for t in tasks:
-                t.cancel()
+
+    async def _ferry(self, ferry: Ferry) -> None:
+        await ferry.run()
+        if all(f.failure is not None for f in self.ferries):
+            raise ferry.failure  # no ferry left flying: the run ends with the last one's failure
 
     def prediction(self):
         p = self.params
@@ -107,7 +111,7 @@ class Stigmergy(Algorithm):
         p = self.params
         end = self.duration_s
         start = end * (1 - p.tail_fraction)
-        final_speeds = [f.speeds[-1][1] for f in self.ferries]
+        final_speeds = [f.speeds[-1][1] for f in self.ferries if f.speeds]  # none: never had Autonomy Mode
         service = [iv for u in self.users for t, iv in metrics.service_intervals(u.visits) if t >= start]
         if not service:  # fewer visits than the tail holds: take each user's last interval
             service = [ivs[-1][1] for u in self.users if (ivs := metrics.service_intervals(u.visits))]
@@ -116,7 +120,7 @@ class Stigmergy(Algorithm):
         band = p.speed_tolerance if p.speed_tolerance is not None else 0.02 * (p.s_max - p.s_min)
         return {
             "ferries": len(self.ferries),
-            "final_speed": sum(final_speeds) / len(final_speeds),
+            "final_speed": sum(final_speeds) / len(final_speeds) if final_speeds else None,
             "final_speeds": final_speeds,
             "separation": min(gaps) if gaps else None,
             "service_time": sum(service) / len(service) if service else None,
@@ -127,4 +131,16 @@ class Stigmergy(Algorithm):
             "speed_convergence_time": metrics.speed_convergence_time([f.speeds for f in self.ferries], band),
             "contacts": sum(len(f.contacts) for f in self.ferries),
             "predicted": self.prediction().as_dict(),
+            **self._interruptions(),
         }
+
+    def _interruptions(self) -> dict:
+        """Gate closures ridden out and ferries stopped, only when there were any."""
+        out = {}
+        pauses = {f.agent.id: len(f.pauses) for f in self.ferries if f.pauses}
+        if pauses:
+            out["pauses"] = pauses
+        stopped = {f.agent.id: str(f.failure) for f in self.ferries if f.failure is not None}
+        if stopped:
+            out["stopped"] = stopped
+        return out

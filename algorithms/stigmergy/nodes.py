@@ -1,12 +1,17 @@
 """The two node programs: a user (ground) node and a ferry. Both talk only through
-their ``hail.comms.Radio``; the ferry moves only through its mobility agent."""
+their ``hail.comms.Radio``; the ferry moves only through its mobility agent.
+
+A ferry rides out its gate closing (the link lost, the operator taking Autonomy Mode
+off): the vehicle holds, the ferry waits for Autonomy Mode and re-issues its current
+leg. Any other failure ends that ferry's program alone, kept in ``Ferry.failure``."""
 
 from __future__ import annotations
 
 import math
 
-from hail import LinkError, clock
+from hail import HailError, LinkError, clock
 
+from ..autonomy import gate_closed, wait_for_autonomy
 from . import rules
 from .datastore import DeliveryLog, Store, generated_by
 
@@ -66,6 +71,8 @@ class Ferry:
         self.store = Store(len(route))
         self.speeds: list[tuple[float, float]] = []  # (t, requested speed)
         self.contacts: list[tuple[float, int, float]] = []  # (t, user index, pheromone read)
+        self.pauses: list[tuple[float, float | None]] = []  # (gate seen closed at t, resumed at t or None)
+        self.failure: HailError | None = None  # why this ferry's program ended before the run did
 
     def _set_speed(self, speed_m_s: float) -> None:
         self.speed_m_s = speed_m_s
@@ -79,7 +86,7 @@ class Ferry:
         p = self.p
         payload = {"visit": len(self.contacts), "marks": self.store.hwm.copy()}
         deadline_s = clock.now() + p.exchange_timeout_s
-        attempt_s = p.exchange_retry_s + getattr(self.radio.medium, "association_delay_s", 0.0)
+        attempt_s = p.exchange_retry_s + self.radio.association_delay_s
         while True:
             started_s = clock.now()
             try:
@@ -91,14 +98,29 @@ class Ferry:
             await clock.sleep_until(retry_at_s)
 
     async def run(self) -> None:
+        """Fly the route until cancelled. A failure of this vehicle (not a closed gate) ends only this
+        program: recorded, not raised, so the other ferries and the users carry on."""
+        try:
+            await self._fly()
+        except HailError as exc:
+            self.failure = exc
+            self.recorder.record("ferry_stopped", str(exc), self.agent.id)
+
+    async def _fly(self) -> None:
         await self.agent.wait_autonomous()
         altitude_m = self.agent.state.position.z
         self._set_speed(self.speed_m_s)
         p = self.p
         while True:
             user_id, (x, y) = self.route[self.next_user]
-            cmd = await self.agent.goto((x, y, altitude_m), self.speed_m_s)
-            await cmd.arrived(self.tolerance_m, p.leg_timeout_s)
+            try:
+                cmd = await self.agent.goto((x, y, altitude_m), self.speed_m_s)
+                await cmd.arrived(self.tolerance_m, p.leg_timeout_s)
+            except HailError as exc:
+                if not gate_closed(exc):
+                    raise
+                await self._pause()
+                continue  # the same leg again, from wherever the vehicle now holds
             reply = await self.exchange(user_id)
             level = reply.payload["pheromone"]
             self.store.update(reply.payload["marks"])
@@ -106,3 +128,8 @@ class Ferry:
             self.recorder.record("pheromone", level, self.agent.id, user=user_id)
             self._set_speed(rules.speed_for(level, p.s_min, p.s_max))
             self.next_user = (self.next_user + 1) % len(self.route)
+
+    async def _pause(self) -> None:
+        self.pauses.append((clock.now(), None))
+        await wait_for_autonomy(self.agent, self.p.gate_retry_s)
+        self.pauses[-1] = (self.pauses[-1][0], clock.now())
