@@ -10,58 +10,27 @@ work stays bounded.
 Events are the sim world's own counter (``SimWorld.events``): every motion plan a vehicle
 adopts (goto, hold, ...) plus every telemetry sample it emits (one per command, one per
 arrival; no periodic telemetry with the default options). A patrol leg therefore costs about
-three events: plan + sample when the goto is accepted, one sample at arrival. The runner
-keeps its ``RunContext`` private and clears it at the end of a run, so the script reaches
-the world by substituting a recording ``RunContext`` subclass into ``hail.runner`` for the
-duration of each call (behaviour unchanged; it only remembers what ``shared()`` made).
+three events: plan + sample when the goto is accepted, one sample at arrival. The script
+builds each run with ``hail.build_run`` and takes the world from what the run's drivers share
+(``run.drivers.resource("sim.world")``) before running it.
 
     python benchmarks/sim_throughput.py [--quick]
 """
 
 from __future__ import annotations
 
-import contextlib
 import gc
 import math
 import time
 from pathlib import Path
 
 import hail
-import hail.runner
 
 from _benchutil import flush, median, parse_args, print_header
 
 EXAMPLE = Path(__file__).resolve().parent.parent / "examples" / "patrol.yaml"
 HEX_R_M = 50.0  # patrol hexagon circumradius (side 50 m: a 10 s leg at 5 m/s)
 SPEED_M_S = 5.0
-
-
-@contextlib.contextmanager
-def capture_shared():
-    """While active, every RunContext the runner creates records what its ``shared()`` made."""
-    made: list[dict] = []
-    original = hail.runner.RunContext
-
-    class RecordingContext(original):  # type: ignore[misc, valid-type]
-        def __init__(self, *args, **kwargs):
-            super().__init__(*args, **kwargs)
-            self.resources: dict = {}
-            made.append(self.resources)
-
-        def shared(self, key, factory):
-            res = super().shared(key, factory)
-            self.resources[key] = res
-            return res
-
-    hail.runner.RunContext = RecordingContext
-    try:
-        yield made
-    finally:
-        hail.runner.RunContext = original
-
-
-def sim_events(made: list[dict]) -> int:
-    return sum(res["sim.world"].events for res in made if "sim.world" in res)
 
 
 def patrol_config(n: int, duration_s: float, seed: int = 1) -> hail.Config:
@@ -92,13 +61,14 @@ def patrol_config(n: int, duration_s: float, seed: int = 1) -> hail.Config:
 
 def timed_run(cfg_or_path) -> tuple[float, int, hail.RunResult]:
     gc.collect()
-    with capture_shared() as made:
-        t0 = time.perf_counter()
-        result = hail.run(cfg_or_path)
-        wall_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    run = hail.build_run(cfg_or_path)
+    world = run.drivers.resource("sim.world")  # the run's drivers made it; the counter survives the run
+    result = hail.run(run)
+    wall_s = time.perf_counter() - t0
     if result.stopped_by not in ("duration", "algorithm"):
         raise SystemExit(f"run failed ({result.stopped_by}): {result.error}")
-    return wall_s, sim_events(made), result
+    return wall_s, world.events, result
 
 
 def main(quick: bool) -> None:

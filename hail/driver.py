@@ -35,6 +35,11 @@ class RunContext:
             self._shared[key] = factory()
         return self._shared[key]
 
+    def resource(self, key: str) -> Any:
+        """The shared resource made under ``key`` (``KeyError`` if none was): for tools that watch a
+        run from outside, e.g. a benchmark counting the sim world's events."""
+        return self._shared[key]
+
     async def close_shared(self) -> None:
         for res in reversed(list(self._shared.values())):
             close = getattr(res, "aclose", None)

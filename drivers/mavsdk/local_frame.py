@@ -24,8 +24,9 @@ class LocalFrame:
     def fix(self, global_position: Geodetic, local_ned: tuple[float, float, float]) -> None:
         """Both positions of the same instant: the local origin lies ``-local`` away."""
         offset = ned_to_enu(local_ned)
-        origin = Frame(global_position).to_geodetic(Vec3(-offset.x, -offset.y, -offset.z))
-        self._local = Frame(origin)
+        n_m = self.run_frame.geoid_separation_m  # the same datum as the run frame: altitudes are AMSL
+        origin = Frame(global_position, n_m).to_geodetic(Vec3(-offset.x, -offset.y, -offset.z))
+        self._local = Frame(origin, n_m)
 
     def to_ned(self, position: Vec3) -> tuple[float, float, float]:
         """A point of the run's ENU frame as local NED metres."""
