@@ -3,19 +3,31 @@
 
 from __future__ import annotations
 
+import asyncio
+
 import pytest
 
 from hail_drivers.sim import SimDriver
-from hail import Reason, Vec3, clock
+from hail import LinkError, Reason, Vec3, clock
 from hail.driver import CAPABILITIES, RunContext, VehicleSpec
 from hail.errors import CommandRejected
+from hail.model import Refused, plan_velocity
 from hail.testing import Call, ConformanceReport, MockDriver, check_driver
+from hail.testing.conformance import CONNECT_TIMEOUT
 
-ALL_CHECKS = [
-    "declares name and capabilities", "connects and streams telemetry", "arms", "takes off to altitude",
-    "goto honours the commanded speed", "velocity command moves the vehicle", "hold stops it",
-    "lands and reports on ground", "closes (twice)",
+FLIGHT_CHECKS = [
+    "arms", "takes off to altitude", "goto honours the commanded speed", "velocity command moves the vehicle",
+    "hold stops it", "arming in the air is accepted and changes nothing", "lands and reports on ground",
+    "a downward velocity command ends on the ground",
 ]
+ALL_CHECKS = [
+    "declares name and capabilities", "connects and streams telemetry", *FLIGHT_CHECKS, "telemetry ends at close",
+    "closes (twice)", "a command after close raises LinkError", CONNECT_TIMEOUT,
+]
+
+
+def silent_mock() -> MockDriver:
+    return MockDriver.create("silent", unresponsive=True)
 
 
 def sim(**options) -> SimDriver:
@@ -30,7 +42,10 @@ async def test_sim_driver_passes(options):
     report = await check_driver(sim(**options))
     assert isinstance(report, ConformanceReport)
     assert report.ok and report.failed == []
-    assert report.passed == ALL_CHECKS
+    assert report.passed == [c for c in ALL_CHECKS if c != CONNECT_TIMEOUT]
+    # a simulated vehicle always answers: the connect timeout is reported as not checked, not as passed
+    assert [name for name, _ in report.not_applicable] == [CONNECT_TIMEOUT]
+    assert "unresponsive" in report.not_applicable[0][1]
     assert report.driver == "sim"
 
 
@@ -38,13 +53,17 @@ async def test_sim_driver_passes(options):
     {}, {"lag_s": 0.3}, {"telemetry_period_s": 0.2}, {"climb_rate_m_s": 0.5},
 ], ids=lambda o: ",".join(f"{k}={v}" for k, v in o.items()) or "defaults")
 async def test_mock_driver_passes(options):
-    report = await check_driver(MockDriver.create("c1", **options))
-    assert report.ok and report.passed == ALL_CHECKS
+    report = await check_driver(MockDriver.create("c1", **options), unresponsive=silent_mock)
+    assert report.ok and report.passed == ALL_CHECKS and report.not_applicable == []
 
 
 async def test_mock_without_velocity_passes_by_refusing_it_as_unsupported():
-    report = await check_driver(MockDriver.create("c1", unsupported=["velocity"]))
-    assert report.ok and report.passed == ALL_CHECKS
+    report = await check_driver(MockDriver.create("c1", unsupported=["velocity"]), unresponsive=silent_mock)
+    assert report.ok
+    # the ground-contact check needs a velocity command: not applicable, and named so
+    assert report.not_applicable == [("a downward velocity command ends on the ground",
+                                      "the driver has no velocity command")]
+    assert report.passed == [c for c in ALL_CHECKS if c != "a downward velocity command ends on the ground"]
 
 
 # -- broken drivers ---------------------------------------------------------------------------------
@@ -74,7 +93,7 @@ class LeaksOnClose(MockDriver):
     """Not idempotent, and lets a native exception out."""
 
     async def close(self):
-        if self._closed:
+        if self._link.closed:
             raise OSError("socket already closed")
         await super().close()
 
@@ -96,11 +115,12 @@ class HidesVelocityButFliesIt(MockDriver):
         super().__init__(*args, **kwargs)
         self.capabilities = frozenset(CAPABILITIES) - {"velocity"}
 
-    async def _command(self, command, *args):
+    async def _command(self, command, args=(), *effect):
         if command == "set_velocity":  # skip the capability check
             self.calls.append(Call(clock.now(), command, args))
+            effect[0]()
             return
-        await super()._command(command, *args)
+        await super()._command(command, args, *effect)
 
 
 class NeverSaysAirborne(MockDriver):
@@ -131,6 +151,105 @@ class VelocityGoesSideways(MockDriver):
         await super().set_velocity(Vec3(velocity[1], velocity[0], velocity[2]))
 
 
+class RefusesToArmInAir(MockDriver):
+    """Refuses to arm an airborne vehicle (as the simulator once did)."""
+
+    def _arm(self):
+        if self._flight.in_air:
+            raise Refused("already in air")
+        super()._arm()
+
+
+class ArmingInAirLands(MockDriver):
+    """Takes an arm command in the air for a land."""
+
+    def _arm(self):
+        if self._flight.in_air:
+            self._land()
+            return
+        super()._arm()
+
+
+class FliesThroughTheGround(MockDriver):
+    """A downward velocity command flies on below the ground, still in the air (as sim and mock once did)."""
+
+    def _fly_velocity(self, velocity):
+        t, f = clock.now(), self._flight
+        f.motion, f.touchdown_s = plan_velocity(t, f.position_at(t), Vec3(), velocity), None
+        self._new_plan("VELOCITY")
+
+
+class StaysInAirOnTheGround(MockDriver):
+    """Stops a downward velocity command at the ground but never reports the touchdown."""
+
+    def _fly_velocity(self, velocity):
+        super()._fly_velocity(velocity)
+        if self._motion_end is not None:
+            self._motion_end.cancel()
+            self._motion_end = None
+
+
+class TelemetryOutlivesClose(MockDriver):
+    """Its telemetry() iterator never ends (a stream without an end)."""
+
+    def telemetry(self):
+        async def forever():
+            while True:
+                await asyncio.sleep(self.options.telemetry_period_s)
+                yield self._snapshot()
+
+        return forever()
+
+
+class LaterTelemetryHangs(MockDriver):
+    """Ends the iterator running at close, but one started after close waits forever (the end
+    sentinel was used up)."""
+
+    def telemetry(self):
+        if not self._link.closed:
+            return super().telemetry()
+
+        async def never():
+            await asyncio.Event().wait()
+            yield
+
+        return never()
+
+
+class AcceptsCommandsAfterClose(MockDriver):
+    async def _command(self, command, args=(), *effect):
+        if self._link.closed:
+            return  # as if acknowledged
+        await super()._command(command, args, *effect)
+
+
+class CrashesAfterClose(MockDriver):
+    """A command after close trips over a released resource."""
+
+    async def _command(self, command, args=(), *effect):
+        if self._link.closed:
+            raise AttributeError("'NoneType' object has no attribute 'arm'")
+        await super()._command(command, args, *effect)
+
+
+class HangsOnConnect(MockDriver):
+    """When no vehicle answers, waits forever whatever the timeout."""
+
+    async def connect(self, timeout_s: float = 10.0):
+        if self.options.unresponsive:
+            await asyncio.Event().wait()
+        await super().connect(timeout_s)
+
+
+class ConnectsToNobody(MockDriver):
+    """Returns from connect() although no vehicle answers."""
+
+    async def connect(self, timeout_s: float = 10.0):
+        if self.options.unresponsive:
+            return
+        await super().connect(timeout_s)
+
+
 BROKEN = [
     (IgnoresSpeed, "goto honours the commanded speed", "faster than"),
     (Dawdles, "goto honours the commanded speed", "speed not honoured"),
@@ -143,12 +262,23 @@ BROKEN = [
     (UnknownCapability, "declares name and capabilities", "teleport"),
     (LandsInTheAir, "lands and reports on ground", "landed at z=3.00"),
     (VelocityGoesSideways, "velocity command moves the vehicle", "moved"),
+    (RefusesToArmInAir, "arming in the air is accepted and changes nothing", "already in air"),
+    (ArmingInAirLands, "arming in the air is accepted and changes nothing", "after arming in the air"),
+    (FliesThroughTheGround, "a downward velocity command ends on the ground", "flew into the ground"),
+    (StaysInAirOnTheGround, "a downward velocity command ends on the ground", "still in the air at z=0.00"),
+    (TelemetryOutlivesClose, "telemetry ends at close", "telemetry() still running 30 s after close()"),
+    (LaterTelemetryHangs, "telemetry ends at close", "a telemetry() iterator started after close() does not end"),
+    (AcceptsCommandsAfterClose, "a command after close raises LinkError", "arm after close() was accepted"),
+    (CrashesAfterClose, "a command after close raises LinkError", "non-HAIL exception leaked: AttributeError"),
+    (HangsOnConnect, CONNECT_TIMEOUT, "connect(2) still waiting after 4 s"),
+    (ConnectsToNobody, CONNECT_TIMEOUT, "connect() returned, yet no vehicle answers"),
 ]
 
 
 @pytest.mark.parametrize("cls, check, why", BROKEN, ids=[c.__name__ for c, _, _ in BROKEN])
 async def test_broken_driver_fails_the_named_check(cls, check, why):
-    report = await check_driver(cls.create("bad"), raise_on_failure=False)
+    report = await check_driver(cls.create("bad"), unresponsive=lambda: cls.create("silent", unresponsive=True),
+                                raise_on_failure=False)
     assert not report.ok
     failed = dict(report.failed)
     assert check in failed, report.failed
@@ -166,8 +296,10 @@ async def test_a_failing_driver_raises_by_default_listing_the_failures():
 
 async def test_a_connect_failure_skips_the_flight_but_still_closes():
     report = await check_driver(LeaksOnConnect.create("bad"), raise_on_failure=False)
-    assert report.passed == ["declares name and capabilities", "closes (twice)"]
+    assert report.passed == ["declares name and capabilities", "closes (twice)",
+                             "a command after close raises LinkError"]
     assert [name for name, _ in report.failed] == ["connects and streams telemetry"]
+    assert [name for name, _ in report.not_applicable] == [CONNECT_TIMEOUT]
 
 
 async def test_broken_drivers_are_really_broken():
@@ -177,15 +309,53 @@ async def test_broken_drivers_are_really_broken():
     await d.arm()
     await d.takeoff(2)
     await d.goto(Vec3(1, 0, 2), 0.5)
-    assert d._leg.v.norm() == pytest.approx(4.0)
+    assert d._snapshot().velocity.norm() == pytest.approx(4.0)
     await d.close()
     h = HidesVelocityButFliesIt.create("y")
     assert "velocity" not in h.capabilities
     await h.connect()
     await h.arm()
     await h.takeoff(2)
+    await clock.sleep(2)
     await h.set_velocity(Vec3(1, 0, 0))  # no UNSUPPORTED
+    assert h._snapshot().velocity == Vec3(1, 0, 0)
+    honest = MockDriver.create("z", unsupported=["velocity"])
+    await honest.connect()
     with pytest.raises(CommandRejected) as info:
-        await MockDriver.create("z", unsupported=["velocity"]).set_velocity(Vec3(1, 0, 0))
+        await honest.set_velocity(Vec3(1, 0, 0))
     assert info.value.reason is Reason.UNSUPPORTED
+    await honest.close()
     await h.close()
+
+
+async def _airborne(cls, **options) -> MockDriver:
+    d = cls.create("x", **options)
+    await d.connect()
+    await d.arm()
+    await d.takeoff(2)
+    await clock.sleep(2)
+    return d
+
+
+async def test_the_new_broken_drivers_are_really_broken():
+    d = await _airborne(RefusesToArmInAir)
+    with pytest.raises(CommandRejected, match="already in air"):
+        await d.arm()
+    await d.close()
+    d = await _airborne(FliesThroughTheGround)
+    await d.set_velocity(Vec3(0, 0, -1))
+    await clock.sleep(5)
+    assert d._snapshot().position.z == pytest.approx(-3.0) and d._snapshot().in_air
+    await d.close()
+    d = await _airborne(StaysInAirOnTheGround)
+    await d.set_velocity(Vec3(0, 0, -1))
+    await clock.sleep(5)
+    assert d._snapshot().position.z == 0.0 and d._snapshot().in_air
+    await d.close()
+    d = await _airborne(AcceptsCommandsAfterClose)
+    await d.close()
+    await d.hold()  # no LinkError
+    plain = await _airborne(MockDriver)
+    await plain.close()
+    with pytest.raises(LinkError, match="driver is closed"):
+        await plain.hold()

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from hail_drivers.sim import SimDriver, SimWorld
-from hail_drivers.sim.kinematics import plan_goto, plan_hold, plan_velocity, plan_vertical
+from hail.model.kinematics import plan_goto, plan_hold, plan_velocity, plan_vertical
 from hail import clock
 from hail.driver import RunContext, VehicleSpec
 from hail.errors import CommandRejected, ConfigError, Reason
@@ -209,16 +209,16 @@ def test_refusals_are_vehicle_rejected():
         with pytest.raises(CommandRejected) as no_velocity:
             await d.set_velocity(Vec3(1, 0, 0))
         await d.arm()
-        await d.takeoff(5.0)
-        with pytest.raises(CommandRejected) as arm_in_air:
-            await d.arm()
+        with pytest.raises(CommandRejected) as not_above_ground:
+            await d.takeoff(0.0)
         await d.close()
-        return not_armed.value, not_in_air.value, no_velocity.value, arm_in_air.value
+        return not_armed.value, not_in_air.value, no_velocity.value, not_above_ground.value
 
-    not_armed, not_in_air, no_velocity, arm_in_air = run_virtual(scenario())
-    assert all(e.reason is Reason.VEHICLE_REJECTED for e in (not_armed, not_in_air, no_velocity, arm_in_air))
+    not_armed, not_in_air, no_velocity, not_above_ground = run_virtual(scenario())
+    assert all(e.reason is Reason.VEHICLE_REJECTED for e in (not_armed, not_in_air, no_velocity, not_above_ground))
     assert not_armed.detail == "not armed" and not_in_air.detail == "not in air"
     assert no_velocity.detail == "not in air"
+    assert not_above_ground.detail == "takeoff altitude not above the ground"
 
 
 def test_new_goto_cancels_previous_arrival():

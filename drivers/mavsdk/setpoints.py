@@ -14,7 +14,7 @@ import asyncio
 import logging
 from typing import Awaitable, Callable
 
-from hail_drivers.sim import kinematics as kin
+from hail.model import kinematics as kin
 from hail import clock
 from hail.types import Vec3
 

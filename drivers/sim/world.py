@@ -14,7 +14,7 @@ import numpy as np
 from hail.errors import DriverError
 from hail.types import Vec3
 
-from .kinematics import Motion
+from hail.model import Motion
 
 #: called with (vehicle_id, motion); motion is None when the vehicle leaves the world
 MotionListener = Callable[[str, "Motion | None"], None]

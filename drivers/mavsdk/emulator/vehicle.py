@@ -1,11 +1,12 @@
 """The emulated PX4 multicopter: arming, modes and their requirements, failsafes, and motion.
 
-Motion is the simulator's analytic kinematics (``hail_drivers.sim.kinematics``): every
-manoeuvre replaces the vehicle's ``Motion`` and the state between commands is
-evaluated from it. A 20 Hz control step (``tick``) does what PX4's own loops do:
-it notices a finished manoeuvre (takeoff reached, touchdown), follows offboard
-and stick setpoints, runs the failsafes (offboard loss, manual control loss) and
-the auto-disarm timers.
+The vehicle is the shared virtual-vehicle model (``hail.model``): a ``Flight`` holds
+armed, in-air, the ground and the analytic ``Motion``, so the emulator agrees with the
+simulator and the mock on arming and ground contact. Every manoeuvre replaces the
+Motion and the state between commands is evaluated from it. A 20 Hz control step
+(``tick``) does what PX4's own loops do: it notices ground contact and a finished
+manoeuvre (takeoff reached), follows offboard and stick setpoints, runs the failsafes
+(offboard loss, manual control loss) and the auto-disarm timers.
 
 Coordinates are local ENU metres about the vehicle's EKF origin (where it booted,
 on the ground: z = 0); ``frame`` converts to WGS84. Altitudes given to commands are
@@ -23,8 +24,9 @@ from dataclasses import dataclass
 from functools import cached_property
 from typing import Callable
 
-from hail_drivers.sim import kinematics as kin
 from hail.frames import Frame
+from hail.model import Flight, Refused
+from hail.model import kinematics as kin
 from hail.types import Geodetic, Vec3
 
 from .modes import Mode
@@ -79,14 +81,14 @@ class Vehicle:
         self.on_home = on_home
         self.fix_delay_s = fix_delay_s
         self.battery_drain_per_s = battery_drain_per_s
-        self.ground_z = 0.0
         now = clock()
-        self.motion = kin.plan_hold(now, Vec3(), _STILL)
+        self.flight = Flight(Vec3(), now)  # on the ground at the EKF origin, disarmed
         self.phase: str | None = None  # takeoff, land, goto, hold, rtl_climb, rtl_return, offboard, manual
         self._on_end: Callable[[float], None] | None = None
         self._goto: tuple[Vec3, float] | None = None  # current goto target and ground speed, for speed changes
+        self._velocity: Vec3 | None = None  # the velocity the current plan flies (offboard, sticks)
         self.mode = Mode.AUTO_LOITER
-        self.armed = self.in_air = self.has_fix = False
+        self.has_fix = False
         self.home: Vec3 | None = None
         self.home_geodetic: Geodetic | None = None
         self.yaw = 0.0
@@ -102,6 +104,22 @@ class Vehicle:
         self._geo: tuple[Vec3, Geodetic] | None = None
 
     # -- state -------------------------------------------------------------
+    @property
+    def armed(self) -> bool:
+        return self.flight.armed
+
+    @property
+    def in_air(self) -> bool:
+        return self.flight.in_air
+
+    @property
+    def ground_z(self) -> float:
+        return self.flight.ground_z
+
+    @property
+    def motion(self) -> kin.Motion:
+        return self.flight.motion
+
     def _p(self, name: str) -> float:
         return float(self.params.get(name))
 
@@ -111,12 +129,8 @@ class Vehicle:
         return a if a > 0 else None
 
     def state(self, t: float | None = None) -> tuple[Vec3, Vec3]:
-        t = self.clock() if t is None else t
-        p, v = self.motion.state_at(t)
-        if p.z < self.ground_z:
-            p = Vec3(p.x, p.y, self.ground_z)
-            v = Vec3(v.x, v.y, max(0.0, v.z))
-        return p, v
+        """(position, velocity) now or at ``t``; never below the ground (the flight stops plans there)."""
+        return self.flight.state_at(self.clock() if t is None else t)
 
     @property
     def landed_state(self) -> int:
@@ -148,8 +162,10 @@ class Vehicle:
         return self._geo[1]
 
     # -- motion plumbing ---------------------------------------------------
-    def _adopt(self, motion: kin.Motion, phase: str | None, on_end: Callable[[float], None] | None = None) -> None:
-        self.motion, self.phase, self._on_end = motion, phase, on_end
+    def _adopt(self, motion: kin.Motion, phase: str | None, on_end: Callable[[float], None] | None = None,
+               velocity: Vec3 | None = None) -> None:
+        self.flight.fly(motion)  # in the air it stops at the ground: tick() sees flight.touchdown_s
+        self.phase, self._on_end, self._velocity = phase, on_end, velocity
         if phase != "goto":
             self._goto = None
         self._changed()
@@ -237,7 +253,7 @@ class Vehicle:
     # -- arming ------------------------------------------------------------
     def arm(self, force: bool = False) -> int:
         if self.armed:
-            return ACCEPTED
+            return ACCEPTED  # PX4 acknowledges arming an armed vehicle, in the air too, and changes nothing
         if not force:
             reason = None
             if not self.has_fix:
@@ -249,7 +265,8 @@ class Vehicle:
             if reason:
                 self.text(CRITICAL, f"Arming denied: {reason}")
                 return TEMPORARILY_REJECTED
-        self.armed, self._armed_at, self._took_off, self._disarm_at = True, self.clock(), False, None
+        self.flight.arm()
+        self._armed_at, self._took_off, self._disarm_at = self.clock(), False, None
         if self.has_fix and int(self.params.get("COM_HOME_EN")):
             self._set_home(self.state()[0])
         self.text(INFO, "Armed by external command")
@@ -259,12 +276,13 @@ class Vehicle:
         return ACCEPTED
 
     def disarm(self, force: bool = False, reason: str = "external command") -> int:
-        if not self.armed:
-            return ACCEPTED
-        if self.in_air and not force:
-            self.text(CRITICAL, "Disarming denied: not landed")
+        try:
+            if not self.flight.disarm(force):
+                return ACCEPTED  # disarmed already
+        except Refused as exc:
+            self.text(CRITICAL, f"Disarming denied: {exc}")
             return TEMPORARILY_REJECTED
-        self.armed, self._disarm_at, self._takeoff_z = False, None, None
+        self._disarm_at, self._takeoff_z = None, None
         if self.in_air:  # forced in the air: it drops
             self._vertical(self.ground_z, 10.0, "fall", self._touched_down)
         if self.mode in (Mode.AUTO_TAKEOFF, Mode.AUTO_LAND, Mode.AUTO_RTL):
@@ -347,10 +365,7 @@ class Vehicle:
         if self.in_air and p.z >= z - 0.05:
             self._enter(Mode.AUTO_LOITER)
             return
-        if not self.in_air:
-            self.in_air = self._took_off = True
-            self._disarm_at = None
-            self.text(INFO, "Takeoff detected")
+        self._lift_off()
         self._vertical(z, self._p("MPC_TKO_SPEED"), "takeoff", self._takeoff_done)
 
     def _takeoff_done(self, t: float) -> None:
@@ -385,11 +400,16 @@ class Vehicle:
             return "offboard"
         return "manual" if self.mode.is_manual else None
 
+    def _lift_off(self) -> None:
+        if self.flight.lift_off():
+            self._took_off = True
+            self._disarm_at = None
+            self.text(INFO, "Takeoff detected")
+
     def _touched_down(self, t: float) -> None:
         was_in_air = self.in_air
-        self.in_air = False
-        p, _ = self.state(t)
-        self._adopt(kin.plan_hold(t, Vec3(p.x, p.y, self.ground_z), _STILL), self._mode_phase())
+        self.flight.touch_down(t)
+        self._adopt(self.flight.motion, self._mode_phase())
         if was_in_air:
             self.text(INFO, "Landing detected")
         delay = self._p("COM_DISARM_LAND")
@@ -476,15 +496,12 @@ class Vehicle:
         if not self.in_air:
             if v_cmd.z <= 0.05:
                 return  # stays on the ground
-            self.in_air = self._took_off = True
-            self._disarm_at = None
-            self.text(INFO, "Takeoff detected")
+            self._lift_off()
         phase = self._mode_phase()
-        last = self.motion.segments[-1]
-        if self.phase == phase and last.t1_s == math.inf and last.a == _STILL \
-                and last.v0.dist(v_cmd) < 1e-9 and self._goto is None:
+        if self.phase == phase and self._velocity is not None and self._velocity.dist(v_cmd) < 1e-9 \
+                and self._goto is None:
             return  # already flying it (or ramping to it)
-        self._adopt(kin.plan_velocity(t, p, v, v_cmd, self.max_accel), phase)
+        self._adopt(kin.plan_velocity(t, p, v, v_cmd, self.max_accel), phase, velocity=v_cmd)
 
     def _follow_offboard(self, force: bool = False) -> None:
         sp = self.setpoint
@@ -502,9 +519,7 @@ class Vehicle:
             if not self.in_air:
                 if target.z <= self.ground_z + 0.1:
                     return
-                self.in_air = self._took_off = True
-                self._disarm_at = None
-                self.text(INFO, "Takeoff detected")
+                self._lift_off()
             speed = self._p("MPC_XY_VEL_MAX")
             self._fly_to(target, speed, "offboard")
             self._goto = (target, speed)
@@ -540,14 +555,14 @@ class Vehicle:
                 self._set_home(self.state(t)[0])
         if self.in_air and dt > 0:
             self.battery = max(0.0, self.battery - self.battery_drain_per_s * dt)
+        # ground contact (a landing, a fall, a descent in any mode): the flight stopped the plan there
+        touchdown_s = self.flight.touchdown_s
+        if self.in_air and touchdown_s is not None and t >= touchdown_s:
+            self._touched_down(touchdown_s)
         # a finished manoeuvre
         if self._on_end is not None and t >= self.motion.end_time_s:
             on_end, self._on_end = self._on_end, None
             on_end(self.motion.end_time_s)
-        # the ground stops descents (offboard and sticks)
-        p, v = self.motion.state_at(t)
-        if self.in_air and self.phase in ("offboard", "manual") and p.z <= self.ground_z + 0.02 and v.z <= 0:
-            self._touched_down(t)
         self._failsafes(t)
         if self.mode is Mode.OFFBOARD:
             self._follow_offboard()

@@ -1,9 +1,10 @@
 """Analytic motion: piecewise constant-acceleration segments and the planners that build them.
 
 Pure functions of time with no event loop, so the simulator evaluates a vehicle
-only when asked and vehicle emulators can reuse the same planners. Every planner
-ends its Motion with an open-ended segment (the steady state that follows the
-manoeuvre); ``end_time_s`` is when that steady state begins.
+only when asked and the mock and the vehicle emulators use the same planners. Every
+planner ends its Motion with an open-ended segment (the steady state that follows the
+manoeuvre); ``end_time_s`` is when that steady state begins. ``until_ground`` cuts a
+Motion where it meets the ground.
 """
 
 from __future__ import annotations
@@ -213,3 +214,61 @@ def plan_vertical(t0_s: float, p0: Vec3, target_z: float, rate_m_s: float) -> Mo
     t1_s = t0_s + abs(dz) / rate
     climb = Segment(t0_s, p0, Vec3(0.0, 0.0, math.copysign(rate, dz)), _STILL, t1_s)
     return Motion((climb, Segment(t1_s, end, _STILL, _STILL)))
+
+
+
+def _contact(segments: tuple[Segment, ...], ground_z: float) -> tuple[int, float] | None:
+    """(index of the segment, instant) where the motion first rests on or sinks to ``ground_z``."""
+    for i, seg in enumerate(segments):
+        vz, az = seg.v0.z, seg.a.z
+        h = seg.p0.z - ground_z  # height above the ground at the segment's start
+        if vz >= 0.0 and az >= 0.0:  # level or climbing (the usual case: level flight)
+            if h <= 0.0 and vz == 0.0 and az == 0.0:
+                return i, seg.t0_s  # level on (or under) the ground
+            continue
+        if h <= 0.0:
+            if vz > 0.0:
+                continue  # still climbing away, though slowing
+            return i, seg.t0_s
+        # h + vz dt + az dt^2 / 2 = 0: the smallest dt >= 0, in a form without a division by az
+        disc = vz * vz - 2.0 * az * h
+        if disc < 0.0:
+            continue  # a descent that slows to a stop above the ground
+        t_s = seg.t0_s + 2.0 * h / (math.sqrt(disc) - vz)
+        if t_s <= seg.t1_s:
+            return i, t_s
+    return None
+
+
+def ground_contact_s(motion: Motion, ground_z: float) -> float | None:
+    """The first instant the motion is on (or under) ``ground_z`` without climbing, or None.
+
+    A plan that reaches the ground only at its end (a landing, a goto to ground level)
+    meets it there: its final still segment starts on the ground.
+    """
+    found = _contact(motion.segments, ground_z)
+    return None if found is None else found[1]
+
+
+def until_ground(motion: Motion, ground_z: float) -> tuple[Motion, float | None]:
+    """``motion`` stopped where it meets the ground: from then on still, exactly at ``ground_z``.
+
+    Returns the motion (the same object when it never meets the ground, or already rests
+    exactly on it) and the contact time (None: no contact).
+    """
+    segments = motion.segments
+    found = _contact(segments, ground_z)
+    if found is None:
+        return motion, None
+    i, t_s = found
+    seg = segments[i]
+    if t_s == seg.t0_s and seg.v0 == _STILL and seg.a == _STILL and seg.p0.z == ground_z \
+            and i == len(segments) - 1:
+        return motion, t_s  # already ends resting on the ground
+    head = segments[:i]
+    if t_s > seg.t0_s:
+        head += (Segment(seg.t0_s, seg.p0, seg.v0, seg.a, t_s),)
+        p = seg.position_at(t_s)
+    else:
+        p = seg.p0
+    return Motion(head + (Segment(t_s, Vec3(p.x, p.y, ground_z), _STILL, _STILL),)), t_s
