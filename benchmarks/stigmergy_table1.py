@@ -15,8 +15,8 @@ import time
 
 from _benchutil import flush, parse_args, print_header
 
-from hail_algorithms.stigmergy.experiment import Progress, sweep
-from hail_algorithms.stigmergy.presets import preset
+from hail_algorithms.experiments.stigmergy.experiment import Progress, sweep
+from hail_algorithms.experiments.stigmergy.presets import preset
 
 
 class _Silent(Progress):
@@ -25,13 +25,13 @@ class _Silent(Progress):
 
 
 def settings_of(name: str, runs: int) -> dict:
-    from hail_algorithms.stigmergy.experiment import BASE
+    from hail_algorithms.experiments.stigmergy.experiment import BASE
 
     s = dict(BASE)
     s.update(preset(name).options)
     s.update(runs=runs, seed=1)
     if s["polygon"] is None:
-        from hail_algorithms.stigmergy.scenarios import square
+        from hail_algorithms.experiments.stigmergy.scenarios import square
 
         s["polygon"] = square(s["side"])
     return s

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 import hail
+from hail_algorithms.experiments.stigmergy.scenarios import point_at, scenario_config, square
 from hail_algorithms.stigmergy import Stigmergy
 from hail_algorithms.stigmergy.algorithm import first_user
 from hail_algorithms.stigmergy.datastore import DeliveryLog, Store, generated_by
 from hail_algorithms.stigmergy.metrics import dissemination_times, route_position, separations, service_intervals
-from hail_algorithms.stigmergy.scenarios import point_at, scenario_config, square
 from hail import registry
 
 

@@ -13,7 +13,7 @@ from types import SimpleNamespace
 
 import pytest
 
-from hail_algorithms.stigmergy import experiment, presets, report
+from hail_algorithms.experiments.stigmergy import experiment, presets, report
 
 ROOT = Path(__file__).resolve().parents[1]
 HAIL = Path(sys.executable).with_name("hail")
@@ -66,7 +66,30 @@ def test_presets_carry_the_papers_parameters_from_the_packaged_copy():
     assert tuple(presets.presets()) == presets.PRESET_NAMES
     # the code reads its own copy, never the shared folder
     for name in ("experiment.py", "presets.py", "report.py", "plot.py"):
-        assert "shared" not in (ROOT / "algorithms" / "stigmergy" / name).read_text()
+        assert "shared" not in (ROOT / "algorithms" / "experiments" / "stigmergy" / name).read_text()
+
+
+def test_the_experiment_lives_beside_the_algorithm_not_in_it():
+    from hail import registry
+    from hail_algorithms import stigmergy
+
+    algorithm_dir = Path(stigmergy.__file__).parent
+    harness = {"experiment.py", "report.py", "presets.py", "scenarios.py", "profiles.py", "plot.py", "tables.json"}
+    assert not harness & {p.name for p in algorithm_dir.iterdir()}
+    assert harness <= {p.name for p in Path(experiment.__file__).parent.iterdir()}
+    assert registry.load(registry.EXPERIMENTS, "stigmergy") is experiment.main
+
+
+def test_a_scenario_refuses_users_that_are_not_a_convex_polygon():
+    from hail_algorithms.experiments.stigmergy.scenarios import route_problem, scenario_config
+
+    common = dict(ferries=2, s_min=0.1, s_max=0.5, decay_s=45.0, duration_s=10.0, seed=1)
+    with pytest.raises(ValueError, match="polygon is not convex"):
+        scenario_config(polygon=[(0, 0), (4, 0), (1, 1), (0, 4)], **common)
+    with pytest.raises(ValueError, match="polygon edges 0-1 and 2-3 cross"):
+        scenario_config(polygon=[(0, 0), (4, 4), (4, 0), (0, 4)], **common)
+    assert route_problem([(0, 0), (3, 0), (6, 0), (6, 6), (0, 6)]) is None  # a user mid-edge: still convex
+    assert scenario_config(polygon=[(0, 0), (6, 0), (6, 6)], **common)["ground_nodes"][2]["position"] == [6, 6, 0]
 
 
 def test_explicit_options_override_the_preset():
@@ -202,8 +225,9 @@ STAR = ";".join(f"{math.cos(2 * math.pi * k / 5):.6f},{math.sin(2 * math.pi * k 
     (["--ferries", "2", "--s-min", "0.3", "--s-max", "0.2", "--decay", "5"], "must not exceed"),
     (["--preset", "table1-n2", "--polygon", "0,0;1,0"], "at least 3 points"),
     (["--preset", "table1-n2", "--polygon", "0,0;4,0;1,1;0,4"], "not convex"),
-    (["--preset", "table1-n2", "--polygon", STAR], "not convex"),  # same turn everywhere, but a star
-    (["--preset", "table1-n2", "--polygon", "0,0;1,1;2,2"], "degenerate"),
+    (["--preset", "table1-n2", "--polygon", STAR], "edges 0-1 and 2-3 cross"),  # same turn everywhere: a star
+    (["--preset", "table1-n2", "--polygon", "0,0;1,1;2,2"], "has zero area"),
+    (["--preset", "table1-n2", "--polygon", "0,0;4,0;0,0;0,4"], "vertices 0 and 2 are the same point"),
     (["--preset", "table1-n2", "--polygon", "0,0;x,1;2,2"], "not a point"),
     (["--preset", "table1-n2", "--runs", "0"], "--runs"),
     (["--preset", "table1-n2", "--decay", "-3"], "--decay"),
@@ -233,26 +257,31 @@ def test_the_hail_command_dispatches_and_fails_cleanly():
     assert "0.38 ± 0.01" in ok.stdout and "units/step" in ok.stdout
 
 
-def test_a_failed_run_names_its_seed(capsys, monkeypatch):
+@pytest.mark.parametrize("failed, says", [
+    (SimpleNamespace(stopped_by="error", error="DriverError: link lost", algorithm={}), "DriverError: link lost"),
+    (SimpleNamespace(stopped_by="duration", error=None, algorithm={"stopped": {"ferry2": "goto: OUT_OF_BOUNDS: x"}}),
+     "ferry2 stopped: goto: OUT_OF_BOUNDS: x"),  # one ferry gave up: the run is not a two-ferry run
+])
+def test_a_failed_run_names_its_seed(capsys, monkeypatch, failed, says):
     real = experiment.simulate
 
     def flaky(kwargs):
         if kwargs["seed"] == 13:
-            return SimpleNamespace(stopped_by="error", error="DriverError: link lost", algorithm={})
+            return failed
         return real(kwargs)
 
     monkeypatch.setattr(experiment, "simulate", flaky)
     code, out, err = run_main(capsys, "--preset", "table1-n2", "--runs", "5", "--seed", "10", "--duration", "100",
                               "--workers", "1")
     assert code == 1 and out == ""
-    assert err.splitlines()[-1] == "hail: error: run 4 (seed 13) failed: DriverError: link lost"
+    assert err.splitlines()[-1] == f"hail: error: run 4 (seed 13) failed: {says}"
 
 
 # -- plot, progress, workers -------------------------------------------------------------
 
 
 def test_plot_writes_a_png_of_the_first_runs_speeds(capsys, tmp_path, monkeypatch):
-    from hail_algorithms.stigmergy import plot
+    from hail_algorithms.experiments.stigmergy import plot
 
     seen = {}
     real = plot.plot_speeds

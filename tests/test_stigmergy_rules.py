@@ -13,11 +13,11 @@ import pytest
 import yaml
 
 import hail
+from hail_algorithms.experiments.stigmergy.scenarios import square
 from hail_algorithms.stigmergy import rules
 from hail_algorithms.stigmergy.analysis import dissemination_time, edge_lengths, final_speed, predict
 from hail_algorithms.stigmergy.datastore import DeliveryLog
 from hail_algorithms.stigmergy.nodes import UserNode
-from hail_algorithms.stigmergy.scenarios import square
 from hail import registry
 from hail.testing import MockDriver
 

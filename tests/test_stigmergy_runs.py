@@ -12,10 +12,10 @@ from typing import ClassVar
 import pytest
 
 import hail
+from hail_algorithms.experiments.stigmergy.scenarios import scenario_config, square
 from hail_algorithms.stigmergy import Stigmergy
 from hail_algorithms.stigmergy.analysis import final_speed, predict
 from hail_algorithms.stigmergy.metrics import service_convergence_time, speed_convergence_time
-from hail_algorithms.stigmergy.scenarios import scenario_config, square
 from hail import cli, registry
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -2,12 +2,21 @@
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from .analysis import edge_lengths
+from hail import geometry
+from hail_algorithms.stigmergy.analysis import edge_lengths
+
 from .profiles import profile as get_profile
+
+
+def route_problem(polygon) -> str | None:
+    """None when the users can be the vertices of the route: a convex polygon in traversal order (the
+    predictions and the ferries' rule for their first user assume it); else what is wrong with it."""
+    problem = geometry.polygon_problem(polygon)
+    if problem is None and not geometry.is_convex(polygon):
+        problem = "is not convex (the users must be the vertices of a convex polygon, in traversal order)"
+    return problem
 
 
 def square(side: float) -> list[tuple[float, float]]:
@@ -45,6 +54,9 @@ def scenario_config(*, polygon, ferries: int, s_min: float, s_max: float, decay_
                     altitude_m: float = 2.0, layer_m: float = 1.0, initial_speeds: list[float] | None = None,
                     driver: str = "sim") -> dict:
     """Ferries on the simulator (starting airborne, layered in altitude), users at the polygon's vertices."""
+    problem = route_problem(polygon)
+    if problem:
+        raise ValueError(f"polygon {problem}")
     polygon = [(float(x), float(y)) for x, y in polygon]
     perimeter = sum(edge_lengths(polygon))
     rng = np.random.default_rng(seed)
@@ -75,14 +87,3 @@ def scenario_config(*, polygon, ferries: int, s_min: float, s_max: float, decay_
         "run": {"duration_s": duration_s, "seed": seed, "progress": False,
                 "launch": {"altitude_m": altitude_m, "separation_m": layer_m}},
     }
-
-
-def is_convex(polygon) -> bool:
-    n = len(polygon)
-    signs = set()
-    for i in range(n):
-        (x1, y1), (x2, y2), (x3, y3) = polygon[i], polygon[(i + 1) % n], polygon[(i + 2) % n]
-        cross = (x2 - x1) * (y3 - y2) - (y2 - y1) * (x3 - x2)
-        if abs(cross) > 1e-12:
-            signs.add(math.copysign(1, cross))
-    return len(signs) <= 1

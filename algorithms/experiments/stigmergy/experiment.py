@@ -14,11 +14,12 @@ import os
 import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
+from hail_algorithms.stigmergy.analysis import edge_lengths, predict
+
 from . import report
-from .analysis import edge_lengths, predict
 from .presets import PRESET_NAMES, SI_UNITS, preset as get_preset
 from .profiles import PROFILES
-from .scenarios import is_convex, scenario_config, square
+from .scenarios import route_problem, scenario_config, square
 
 PROG = "hail experiment stigmergy"
 
@@ -87,27 +88,10 @@ def parse_polygon(text: str) -> list[tuple[float, float]]:
         points.append((x, y))
     if len(points) < 3:
         raise argparse.ArgumentTypeError(f"needs at least 3 points x,y;x,y;x,y (got {len(points)})")
-    check_polygon(points)
+    problem = route_problem(points)
+    if problem:
+        raise argparse.ArgumentTypeError(problem)
     return points
-
-
-def check_polygon(points) -> None:
-    n = len(points)
-    if any(math.dist(points[i], points[(i + 1) % n]) == 0 for i in range(n)):
-        raise argparse.ArgumentTypeError("has two successive equal points (an edge of length zero)")
-    area2 = sum(points[i][0] * points[(i + 1) % n][1] - points[(i + 1) % n][0] * points[i][1] for i in range(n))
-    if abs(area2) <= 1e-12 * sum(edge_lengths(points)) ** 2:
-        raise argparse.ArgumentTypeError("is degenerate (its points are collinear)")
-    # convex: every turn the same way (scenarios.is_convex), and turning once around (no star polygon)
-    turning = 0.0
-    for i in range(n):
-        (x1, y1), (x2, y2), (x3, y3) = points[i - 1], points[i], points[(i + 1) % n]
-        a = math.atan2(y2 - y1, x2 - x1)
-        b = math.atan2(y3 - y2, x3 - x2)
-        turning += (b - a + math.pi) % (2 * math.pi) - math.pi
-    if not is_convex(points) or abs(abs(turning) - 2 * math.pi) > 1e-6:
-        raise argparse.ArgumentTypeError("is not convex (the users must be the vertices of a convex polygon, "
-                                         "in traversal order)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -191,6 +175,9 @@ def _failure(result) -> str | None:
         raise KeyboardInterrupt
     if result.stopped_by == "error":
         return result.error or "the run stopped with an error"
+    stopped = result.algorithm.get("stopped")
+    if stopped:  # a ferry gave up before the end: the run measured fewer ferries than it says
+        return "; ".join(f"{vid} stopped: {why}" for vid, why in stopped.items())
     if "summary_error" in result.algorithm:
         return f"its summary failed: {result.algorithm['summary_error']}"
     if not result.algorithm:
