@@ -152,11 +152,15 @@ def test_table1_n2_matches_the_paper_and_the_analysis(capsys):
     assert m["final_speed"]["n"] == 20 and m["final_speed"]["sd_over"] == "runs"
     assert m["final_speed"]["sd"] <= 0.01 and m["separation"]["sd"] <= 0.01
     assert m["dissemination_time"]["sd_over"] == "packets pooled across runs"
-    assert m["dissemination_time"]["n"] > 20 * 300  # ~360 packets complete in the last 90 steps of each run
+    # At steady state the packets completed in the last 90 steps are those generated in 90 steps by 4 users,
+    # give or take the delivery batch (one service interval of one origin) each end of the window cuts.
+    assert m["dissemination_time"]["n"] == pytest.approx(20 * 4 * 90, rel=0.03)
     assert m["dissemination_time"]["sd"] == pytest.approx(9.30, abs=1.0)  # mostly the wait for pickup
     assert rep["waiting_sd"] == pytest.approx(12 / s / math.sqrt(12))
     assert m["service_time"]["mean"] == pytest.approx(12 / s, rel=0.01)
-    assert 0 < m["speed_convergence_time"]["mean"] < 900
+    # Every run's speeds settle, on average within 300 steps as the paper says of Table I's two ferries.
+    assert m["speed_convergence_time"]["n"] == 20
+    assert m["speed_convergence_time"]["mean"] < 300
 
 
 def test_single_ferry_runs_at_s_max_and_its_spread_is_the_wait(capsys):
@@ -297,8 +301,14 @@ def test_plot_writes_a_png_of_the_first_runs_speeds(capsys, tmp_path, monkeypatc
     assert target.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert rep["plot"] == {"file": str(target), "seed": 7}
     assert sorted(seen["series"]) == ["ferry1", "ferry2"] and seen["units"]["speed"] == "units/step"
-    for points in seen["series"].values():
-        assert len(points) > 5 and all(0.1 - 1e-9 <= v <= 0.5 + 1e-9 for _, v in points)
+    # What is drawn is the first run's requested speeds: an independent run of seed 7 recorded the same,
+    # and each speed after a contact is eq. (1) of the pheromone read there.
+    settings, _, _ = resolve("--preset", "table1-n2", "--duration", "300", "--seed", "7")
+    again = experiment.simulate(experiment.run_kwargs(settings, 7))
+    for vid, points in seen["series"].items():
+        assert len(points) > 5 and points == again.recorder.series("requested_speed_m_s", vid)
+        readings = again.recorder.series("pheromone", vid)
+        assert [v for _, v in points[1:]] == pytest.approx([0.1 + 0.4 * (1 - p) for _, p in readings][:len(points) - 1])
         assert [t for t, _ in points] == sorted(t for t, _ in points)
     assert seen["end"] == pytest.approx(300.0)
 

@@ -17,6 +17,7 @@ import hail
 from hail import clock, registry
 from hail.testing import MockDriver
 from hail_algorithms.stigmergy import Stigmergy
+from stigmergy_expect import assert_legs_follow_the_speeds, assert_none_missing_at_the_end
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "stigmergy.yaml"
@@ -24,6 +25,11 @@ S_MAX = 0.5
 EDGE_M = 6.0
 DURATION_S = 900.0
 TELEMETRY_S = 0.5  # the mock's default telemetry period: arrivals are seen to within one sample
+
+
+def mock_slack_s(speed_m_s: float) -> float:
+    """An arrival is seen up to the tolerance (0.2 m, the radio range) early and one telemetry sample late."""
+    return 0.2 / speed_m_s + TELEMETRY_S
 
 
 class KeptStigmergy(Stigmergy):
@@ -116,9 +122,10 @@ def test_a_lost_link_pauses_that_ferry_only_and_the_run_ends_at_its_duration():
     # The other carried on, was never put on hold, and went on exchanging data with the users.
     assert healthy.pauses == [] and healthy.failure is None
     assert holds_before_the_end(drivers["ferry2"]) == []
+    assert_legs_follow_the_speeds(healthy, mock_slack_s)
+    assert_none_missing_at_the_end(healthy, DURATION_S, mock_slack_s)
     assert_alone_at_s_max(healthy, after_s=drop_s + 100.0)
-    marks_before = healthy.store.hwm.tolist()
-    assert min(marks_before) > drop_s  # it still carries data generated after the drop, from every user
+    assert min(healthy.store.hwm.tolist()) > drop_s  # it still carries data generated after the drop, from every user
     assert result.algorithm["pauses"] == {"ferry1": 1} and "stopped" not in result.algorithm
 
 
@@ -140,9 +147,11 @@ def test_a_restored_link_and_autonomy_on_again_resume_the_ferry():
     lost = ferries["ferry1"]
     (paused_at, resumed_at), = lost.pauses
     assert drop_s < paused_at < drop_s + 2.0 and restore_s <= resumed_at <= restore_s + 2 * TELEMETRY_S
-    after = [t for t, _, _ in lost.contacts if t > resumed_at]
-    # Back at work: a contact per edge at no more than s_max, from the resumption to the end.
-    assert len(after) >= (DURATION_S - resumed_at) / (EDGE_M / 0.1) and len(after) >= 10
+    # Back at work: from its first contact after resuming, one leg after another at the speeds it set, to the end.
+    first = next(k for k, c in enumerate(lost.contacts) if c[0] > resumed_at)
+    assert len(lost.contacts) - first >= 10
+    assert_legs_follow_the_speeds(lost, mock_slack_s, first)
+    assert_none_missing_at_the_end(lost, DURATION_S, mock_slack_s)
     assert holds_before_the_end(drivers["ferry2"]) == []
 
 
@@ -166,7 +175,9 @@ def test_autonomy_off_for_60_s_pauses_one_ferry_which_then_resumes_its_leg():
     assert result.algorithm["pauses"] == {"ferry1": 1}
     # No contact while paused; the other ferry kept visiting users meanwhile, never held.
     assert [t for t, _, _ in ferry.contacts if off_s < t < on_s] == []
-    assert len([t for t, _, _ in other.contacts if off_s < t < on_s]) >= 60 / (EDGE_M / 0.1) + 1
+    assert_legs_follow_the_speeds(other, mock_slack_s)  # undisturbed: every leg in the time its speed implies
+    assert_none_missing_at_the_end(other, DURATION_S, mock_slack_s)
+    assert len([t for t, _, _ in other.contacts if off_s < t < on_s]) >= 60 / (EDGE_M / S_MAX)
     assert other.pauses == [] and holds_before_the_end(drivers["ferry2"]) == []
     # The leg it was flying is re-issued at the same speed, from where the gate left it holding.
     gotos = drivers["ferry1"].commands("goto")
@@ -188,10 +199,11 @@ def test_autonomy_off_for_60_s_pauses_one_ferry_which_then_resumes_its_leg():
     arrival_s = on_s + remaining_m / speed_m_s
     # Within the arrival tolerance (0.2 m, the radio range) either end of the leg, and one telemetry sample.
     assert first_after[0] == pytest.approx(arrival_s, abs=TELEMETRY_S + 2 * 0.2 / speed_m_s)
-    # Then it visits user after user to the end, in route order.
-    after = [u for t, u, _ in ferry.contacts if t > on_s]
-    assert len(after) >= (DURATION_S - on_s) / (EDGE_M / 0.1)
-    assert all(b == (a + 1) % 4 for a, b in zip(after, after[1:]))
+    # Then it visits user after user to the end, in route order, one leg after another at the speeds it set.
+    first = ferry.contacts.index(first_after)
+    assert_legs_follow_the_speeds(ferry, mock_slack_s, first)
+    assert_none_missing_at_the_end(ferry, DURATION_S, mock_slack_s)
+    assert len(ferry.contacts) - first >= (DURATION_S - on_s) / (EDGE_M / 0.1)
 
 
 # -- other refusals --------------------------------------------------------------------------------

@@ -14,12 +14,13 @@ import yaml
 
 import hail
 from hail_algorithms.experiments.stigmergy.scenarios import square
-from hail_algorithms.stigmergy import rules
+from hail_algorithms.stigmergy import Stigmergy, rules
 from hail_algorithms.stigmergy.analysis import dissemination_time, edge_lengths, final_speed, predict
 from hail_algorithms.stigmergy.datastore import DeliveryLog
 from hail_algorithms.stigmergy.nodes import UserNode
 from hail import registry
 from hail.testing import MockDriver
+from stigmergy_expect import assert_contacts_follow_the_route
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "stigmergy.yaml"
@@ -172,6 +173,17 @@ SCENARIOS = {"two-ferries": {"decay_s": 45.0, "initial_speeds": [0.3, 0.2]},
              "one-ferry": {"decay_s": 24.0, "initial_speeds": [0.3]}}
 
 
+ALGORITHM_OF: dict[int, Stigmergy] = {}  # id(result) -> the algorithm instance of that run
+
+
+class KeptStigmergy(Stigmergy):
+    instances: ClassVar[list] = []
+
+    def __init__(self, params):
+        super().__init__(params)
+        KeptStigmergy.instances.append(self)
+
+
 class RecordingMock(MockDriver):
     """The mock driver, keeping every instance so the test can read what reached each vehicle."""
 
@@ -186,7 +198,9 @@ class RecordingMock(MockDriver):
 def mock_run(request):
     scenario = SCENARIOS[request.param]
     registry.register(registry.DRIVERS, "test-rules-recording-mock", RecordingMock)
+    registry.register(registry.ALGORITHMS, "test-rules-kept-stigmergy", KeptStigmergy)
     RecordingMock.instances.clear()
+    KeptStigmergy.instances.clear()
     data = yaml.safe_load(EXAMPLE.read_text())
     # The ferries start on the ground: the launch takes each to its layer.
     data["defaults"] = {"driver": "test-rules-recording-mock", "options": {"telemetry_period_s": 0.05}}
@@ -194,12 +208,15 @@ def mock_run(request):
     for v in data["vehicles"]:
         v["start"] = [v["start"][0], v["start"][1], 0.0]
     data["algorithm"]["params"].update(scenario)
+    data["algorithm"]["name"] = "test-rules-kept-stigmergy"
     data["run"].update(duration_s=600, autonomy="when_ready")
     data["run"]["launch"] = {"altitude_m": 1.0, "separation_m": 1.0, "stagger_s": 2.0}
     cfg = hail.parse_config(data)
     result = hail.run(cfg)
     drivers = {d.vehicle_id: d for d in RecordingMock.instances}
     assert len(drivers) == len(cfg.vehicles)
+    (algo,) = KeptStigmergy.instances
+    ALGORITHM_OF[id(result)] = algo
     return cfg, result, drivers
 
 
@@ -226,7 +243,12 @@ def test_mock_run_completes_with_many_contacts(mock_run):
     cfg, result, drivers = mock_run
     assert result.stopped_by == "duration" and result.error is None
     assert sorted(drivers) == [v.id for v in cfg.vehicles]
-    assert result.algorithm["contacts"] >= 40
+    # Every contact one leg after the last at the speed set there, seen up to the arrival tolerance (0.2 m)
+    # early and one telemetry sample (0.05 s) late: the count is what the route and the speeds imply.
+    starts = {v.id: tuple(v.start[:2]) for v in cfg.vehicles}
+    algo = ALGORITHM_OF[id(result)]
+    assert_contacts_follow_the_route(algo, starts, result.run_time_s, lambda v: 0.2 / v + 0.05)
+    assert result.algorithm["contacts"] == sum(len(f.contacts) for f in algo.ferries)
     for drv in drivers.values():
         assert drv.commands("takeoff"), "the mock starts on the ground: the launch took it off"
 

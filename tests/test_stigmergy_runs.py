@@ -17,6 +17,7 @@ from hail_algorithms.stigmergy import Stigmergy
 from hail_algorithms.stigmergy.analysis import final_speed, predict
 from hail_algorithms.stigmergy.metrics import service_convergence_time, speed_convergence_time
 from hail import cli, registry
+from stigmergy_expect import assert_contacts_follow_the_route
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "stigmergy.yaml"
@@ -166,12 +167,29 @@ def test_single_ferry_runs_at_s_max():
 # -- the example configuration -----------------------------------------------------------------------
 
 
+class KeptStigmergy(Stigmergy):
+    instances: ClassVar[list] = []
+
+    def __init__(self, params):
+        super().__init__(params)
+        KeptStigmergy.instances.append(self)
+
+
+def run_example_kept(overrides=None):
+    registry.register(registry.ALGORITHMS, "test-runs-kept-stigmergy", KeptStigmergy)
+    KeptStigmergy.instances.clear()
+    cfg = hail.load_config(EXAMPLE, {"algorithm.name": "test-runs-kept-stigmergy", **(overrides or {})})
+    result = hail.run(cfg)
+    (algo,) = KeptStigmergy.instances
+    starts = {v.id: tuple(v.start[:2]) for v in cfg.vehicles}
+    return cfg, result, algo, starts
+
+
 def test_example_runs_on_the_simulator_and_converges():
-    result = hail.run(EXAMPLE)
+    cfg, result, algo, starts = run_example_kept()
     s = result.algorithm
     assert result.clock == "virtual" and result.stopped_by == "duration" and result.error is None
     assert result.run_time_s == pytest.approx(900.0)
-    cfg = hail.load_config(EXAMPLE)
     polygon = [tuple(n.position[:2]) for n in cfg.ground_nodes]
     p = cfg.algorithm.params
     pred = predict(polygon, len(cfg.vehicles), p["s_min"], p["s_max"], p["decay_s"])
@@ -179,17 +197,22 @@ def test_example_runs_on_the_simulator_and_converges():
     assert abs(s["final_speed"] - pred.final_speed) <= 0.005
     assert s["separation"] == pytest.approx(pred.separation, abs=0.05)
     assert s["dissemination_time"] == pytest.approx(pred.dissemination_time, rel=0.05)
-    assert s["contacts"] > 50
+    # The simulator's kinematics are exact: every contact comes one leg after the last at the speed set
+    # there, so the count (57 each: ~900 s / (6 m / 0.38 m/s) after the transient) is exactly implied.
+    assert_contacts_follow_the_route(algo, starts, result.run_time_s, lambda v: 1e-9)
+    assert s["contacts"] == sum(len(f.contacts) for f in algo.ferries) == 114
     assert set(result.recorder.names) >= {"pheromone", "requested_speed_m_s"}
     json.dumps(s)  # the summary is plain data (it is printed and logged)
 
 
 def test_example_on_the_mock_driver_completes():
-    cfg = hail.load_config(EXAMPLE, {"defaults.driver": "mock"})
+    cfg, result, algo, starts = run_example_kept({"defaults.driver": "mock"})
     assert {cfg.driver_of(v) for v in cfg.vehicles} == {"mock"}
-    result = hail.run(cfg)
     assert result.clock == "virtual" and result.stopped_by == "duration" and result.error is None
-    assert result.algorithm["contacts"] > 0
+    # The mock sees an arrival up to the tolerance (0.2 m, the radio range) early and up to one telemetry
+    # sample (0.5 s) late: each contact within that of the exact leg time, and none missing or extra.
+    assert_contacts_follow_the_route(algo, starts, result.run_time_s, lambda v: 0.2 / v + 0.5)
+    assert result.algorithm["contacts"] == sum(len(f.contacts) for f in algo.ferries)
     # The mock's arrivals are rounded to its telemetry: near the prediction, not on it.
     assert result.algorithm["final_speed"] == pytest.approx(result.algorithm["predicted"]["final_speed"], abs=0.03)
     assert all(v["in_air"] for v in result.vehicles.values())
@@ -205,14 +228,6 @@ def test_example_through_the_command_line_on_the_mock(tmp_path, capsys):
     rows = [json.loads(line) for line in variables]
     pheromone = [r for r in rows if r["name"] == "pheromone"]
     assert pheromone and all("user" in r and 0.0 <= r["value"] <= 1.0 for r in pheromone)
-
-
-class KeptStigmergy(Stigmergy):
-    instances: ClassVar[list] = []
-
-    def __init__(self, params):
-        super().__init__(params)
-        KeptStigmergy.instances.append(self)
 
 
 def test_example_with_lognormal_shadowing_on_the_mock_driver():
