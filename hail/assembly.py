@@ -62,5 +62,5 @@ def build_run(config: Config | str | Path) -> Run:
     algorithm = algo_cls(params)
     rng = np.random.default_rng(cfg.run.seed)
     context = AlgorithmContext(swarm.agents, tuple(cfg.ground_nodes), frame, bounds, recorder, rng,
-                               cfg.run.duration_s, params, medium_of(cfg, swarm, rng))
+                               cfg.run.duration_s, params, medium_of(cfg, swarm, rng, events))
     return Run(cfg, frame, bounds, events, swarm, drivers, algorithm, context, recorder, params)

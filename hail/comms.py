@@ -252,8 +252,11 @@ class InProcessMedium(Medium):
     """
 
     def __init__(self, link: LinkModel, rng: np.random.Generator | None = None, association_delay_s: float = 0.0,
-                 ground_to_ground: bool = False):
+                 ground_to_ground: bool = False, on_contact: Callable[[str, dict], None] | None = None):
         self.link = link
+        # a run's event stream: each delivery is a "contact" record (built only while someone follows)
+        self._on_contact = on_contact
+        self._contacts_wanted = getattr(on_contact, "listening", lambda: on_contact is not None)
         self._rng = rng if rng is not None else np.random.default_rng(0)
         self._association_delay_s = float(association_delay_s)
         self.ground_to_ground = ground_to_ground
@@ -304,6 +307,9 @@ class InProcessMedium(Medium):
         msg = Message(next(self._ids), sender.id, to, kind, payload, clock.now(), reply_to)
         receiver = pair[1]
         self.delivered += 1
+        if self._on_contact is not None and self._contacts_wanted():
+            self._on_contact("contact", {"t": msg.sent_at_s, "sender": sender.id, "receiver": to, "kind": kind,
+                                         "msg_id": msg.msg_id, "reply_to": reply_to})
         delay_s = self._association_delay_s if reply_to is None else 0.0
         if delay_s > 0:
             asyncio.get_running_loop().call_later(delay_s, receiver._deliver, msg)

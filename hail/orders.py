@@ -41,14 +41,27 @@ class Orders:
     def goto(self, point, speed_m_s) -> Order:
         v = self._v
         target = as_vec3(point, "point", "goto")
+        here = v.known_position()
         if speed_m_s is None:
-            speed_m_s = v.bounds.limits.max_speed_m_s
+            speed_m_s = self._fastest_allowed(here, target)
             if not math.isfinite(speed_m_s):
                 raise CommandRejected(Reason.INVALID, "speed_m_s is required when no speed limit is set", "goto")
         speed = as_positive(speed_m_s, "speed_m_s", "goto")
         self._capable("goto", "goto")
-        target, speed = v.bounds.check_goto(v.known_position(), target, speed)
+        target, speed = v.bounds.check_goto(here, target, speed)
         return Order("goto", self._goto(target, speed), {"target": list(target), "speed_m_s": speed})
+
+    def _fastest_allowed(self, here: Vec3 | None, target: Vec3) -> float:
+        """The default goto speed: the speed limit, lowered so that the climb or descent along this
+        path stays within the vertical limit."""
+        limits = self._v.bounds.limits
+        speed = limits.max_speed_m_s
+        if here is not None and math.isfinite(limits.max_vertical_speed_m_s):
+            dz_m, dist_m = abs(target.z - here.z), target.dist(here)
+            if dz_m > 0:
+                # a hair under: the bounds recompute the vertical part, and rounding must not exceed the limit
+                speed = min(speed, limits.max_vertical_speed_m_s * dist_m / dz_m * (1 - 1e-12))
+        return speed
 
     async def _goto(self, target: Vec3, speed: float) -> None:
         v = self._v

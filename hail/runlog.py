@@ -1,4 +1,4 @@
-"""The run log: states, commands, events and recorded variables, as JSON lines or CSV.
+"""The run log: states, commands, events, recorded variables and comms contacts, as JSON lines or CSV.
 
 One file per kind in the chosen folder (``states.jsonl``, ``commands.csv``...).
 Writes are buffered; ``close()`` (always reached by the runner, Ctrl-C included)
@@ -22,8 +22,10 @@ _COLUMNS = {
     "commands": ["t", "vehicle", "path", "command", "accepted", "reason", "detail", "args"],
     "events": ["t", "vehicle", "event", "detail"],
     "variables": ["t", "vehicle", "name", "value"],
+    "contacts": ["t", "sender", "receiver", "kind", "msg_id", "reply_to"],
 }
-_KIND_FILE = {"state": "states", "command": "commands", "event": "events", "variable": "variables"}
+_KIND_FILE = {"state": "states", "command": "commands", "event": "events", "variable": "variables",
+              "contact": "contacts"}
 
 
 def _state_row(s: State) -> dict:

@@ -34,7 +34,7 @@ def bounds_of(cfg: Config, frame: Frame) -> Bounds:
     return Bounds(lim, fence)
 
 
-def medium_of(cfg: Config, swarm, rng: np.random.Generator) -> Medium:
+def medium_of(cfg: Config, swarm, rng: np.random.Generator, on_contact=None) -> Medium:
     """The radio medium with a radio for every ground node and vehicle (vehicles hear at their live position).
 
     Its delivery stream is drawn from the run's generator here, once; observations never draw from it."""
@@ -42,7 +42,7 @@ def medium_of(cfg: Config, swarm, rng: np.random.Generator) -> Medium:
     link = link_model(c.model, c.range_m, horizontal=c.horizontal, path_loss_exponent=c.path_loss_exponent,
                       sigma_db=c.sigma_db)
     medium = InProcessMedium(link, np.random.default_rng(rng.integers(2**63)), c.association_delay_s,
-                             c.ground_to_ground)
+                             c.ground_to_ground, on_contact)
     for node in cfg.ground_nodes:
         pos = tuple(node.position)
         medium.attach(node.id, lambda p=pos: p, ground=True)

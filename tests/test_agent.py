@@ -473,3 +473,22 @@ async def test_closing_the_vehicle_cancels_pending_waits_with_a_hail_error():
         await wait
     assert info.value.cause is Reason.LINK_LOST and "closed" in info.value.detail
     await asyncio.wait_for(off, 1)  # a waiter for the gate to close is woken too
+
+
+async def test_a_goto_without_a_speed_climbs_within_the_vertical_limit():
+    from hail import Bounds, Limits
+    from hail.testing import MockDriver
+
+    mock = MockDriver.create("v1")
+    v = Vehicle(mock, bounds=Bounds(Limits(max_speed_m_s=5.0, max_vertical_speed_m_s=1.0)))
+    await v.connect()
+    await v.arm()
+    await v.takeoff(10.0)
+    await v.wait_until(lambda s: s.position.z >= 10.0 - 1e-9, 60)
+    v.set_autonomy(True)
+    await v.agent.goto((3.0, 0.0, 14.0))  # 5 m long, 4 m up: at 5 m/s the climb would be 4 m/s
+    target, speed = mock.commands("goto")[-1].args
+    assert speed == pytest.approx(1.0 * 5.0 / 4.0)
+    await v.agent.goto((20.0, 0.0, 14.0))  # level: the speed limit itself
+    assert mock.commands("goto")[-1].args[1] == 5.0
+    await v.close()

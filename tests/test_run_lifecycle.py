@@ -178,3 +178,22 @@ def test_on_stop_land_lands_even_when_the_gate_hold_is_slow(algorithms, lag_s):
     result = hail.run(config("t-hover", "mock", options={"lag_s": lag_s}, on_stop="land", duration_s=30))
     assert result.stopped_by == "duration"
     assert all(not v["in_air"] for v in result.vehicles.values()), result.vehicles
+
+
+def test_comms_contacts_are_in_the_event_stream_and_the_run_log(tmp_path):
+    import json
+    from pathlib import Path
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "stigmergy.yaml"
+    built = build_run(hail.load_config(example, {"run.duration_s": 200}))
+    seen = []
+    built.events.listen(lambda kind, rec: seen.append(rec) if kind == "contact" else None)
+    hail.run(built, log_dir=tmp_path)
+    medium = built.context.comms
+    assert medium.delivered > 0 and len(seen) == medium.delivered
+    logged = [json.loads(line) for line in (tmp_path / "contacts.jsonl").read_text().splitlines()]
+    assert logged == [{k: (v if k != "t" else pytest.approx(v)) for k, v in r.items()} for r in seen]
+    nodes = set(medium.nodes())
+    assert all(r["sender"] in nodes and r["receiver"] in nodes for r in logged)
+    replies = [r for r in logged if r["reply_to"] is not None]
+    assert replies and {r["reply_to"] for r in replies} <= {r["msg_id"] for r in logged}
