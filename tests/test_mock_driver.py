@@ -9,7 +9,7 @@ import pytest
 
 from hail import Bounds, CommandRejected, ConfigError, DriverError, LinkError, Reason, Vec3, Vehicle, clock
 from hail.driver import CAPABILITIES
-from hail.testing import Call, MockDriver
+from hail.testing import Applied, Call, MockDriver
 
 
 async def collect(mock: MockDriver, seconds: float) -> list:
@@ -268,9 +268,104 @@ async def test_telemetry_needs_connect_and_ends_at_close():
     await task
 
 
+async def _flying(**options) -> MockDriver:
+    mock = MockDriver.create(**options)
+    await mock.connect()
+    await mock.arm()
+    await mock.takeoff(3.0)
+    await clock.sleep(5)
+    return mock
+
+
+async def test_a_command_cancelled_in_its_lag_is_not_carried_out():
+    mock = await _flying(lag_s=1.0)
+    t0 = clock.now()
+    task = asyncio.ensure_future(mock.goto(Vec3(10, 0, 3), 2.0))
+    await clock.sleep(0.5)
+    task.cancel()
+    with pytest.raises(asyncio.CancelledError):
+        await task
+    assert clock.now() == t0 + 0.5  # given up at once
+    await clock.sleep(3)
+    assert mock._snapshot().position == Vec3(0, 0, 3) and mock._snapshot().mode == "HOLD"
+    assert mock.commands("goto") == [Call(t0, "goto", (Vec3(10, 0, 3), 2.0))]  # it reached the mock...
+    assert [a.call.command for a in mock.applied] == ["arm", "takeoff"]  # ...and was not carried out
+    await mock.close()
+
+
+async def test_a_late_effect_is_carried_out_after_the_lag_then_the_cancellation_is_raised():
+    mock = await _flying(lag_s=1.0, late_effect=["goto"])
+    t0 = clock.now()
+    task = asyncio.ensure_future(mock.goto(Vec3(10, 0, 3), 2.0))
+    await clock.sleep(0.25)
+    task.cancel()
+    await clock.sleep(0.25)
+    task.cancel()  # cancelled again: the message is still on its way
+    await clock.sleep(0.25)
+    assert not task.done() and mock._snapshot().position == Vec3(0, 0, 3)  # waiting out the lag
+    with pytest.raises(asyncio.CancelledError):
+        await task
+    assert clock.now() == t0 + 1.0  # the cancellation surfaces only once the vehicle acted
+    call = Call(t0, "goto", (Vec3(10, 0, 3), 2.0))
+    assert mock.applied[-1] == Applied(t0 + 1.0, call, after_cancel=True)
+    assert mock._snapshot().mode == "GOTO" and mock._snapshot().target == Vec3(10, 0, 3)
+    await clock.sleep(5)
+    assert mock._snapshot().position == Vec3(10, 0, 3)  # and it flew there
+    await mock.close()
+
+
+async def test_a_late_effect_through_a_timeout_arms_the_vehicle():
+    mock = MockDriver.create(lag_s=2.0, late_effect=["arm"])
+    await mock.connect()
+    with pytest.raises(TimeoutError):
+        async with asyncio.timeout(0.5):
+            await mock.arm()
+    assert clock.now() == 2.0 and mock._snapshot().armed
+    assert mock.applied == [Applied(2.0, Call(0.0, "arm"), after_cancel=True)]
+    await mock.close()
+
+
+async def test_a_late_effect_the_vehicle_refuses_changes_nothing():
+    mock = MockDriver.create(lag_s=1.0, late_effect=["takeoff"])
+    await mock.connect()
+    task = asyncio.ensure_future(mock.takeoff(5.0))  # not armed: the vehicle will refuse
+    await clock.sleep(0.5)
+    task.cancel()
+    with pytest.raises(asyncio.CancelledError):  # the cancellation, not the refusal: no one is listening
+        await task
+    assert clock.now() == 1.0 and mock.applied == [] and not mock._snapshot().in_air
+    await mock.close()
+
+
+async def test_unresponsive_connect_raises_link_error_after_its_timeout():
+    mock = MockDriver.create(unresponsive=True)
+    with pytest.raises(LinkError, match="no vehicle answered within 3 s"):
+        await mock.connect(timeout_s=3.0)
+    assert clock.now() == 3.0
+    with pytest.raises(LinkError, match="while not connected"):
+        await mock.arm()
+    await mock.close()
+
+
+async def test_close_cancels_and_awaits_everything_the_mock_started():
+    before = asyncio.all_tasks()
+    mock = await _flying(drop_link_at_s=100.0, telemetry_period_s=0.2)
+    await mock.goto(Vec3(50, 0, 3), 1.0)  # an arrival pending
+    assert [t.get_name() for t in asyncio.all_tasks() - before] == ["hail-mock-telemetry-mock1"]
+    await mock.close()
+    assert mock.closed
+    assert not [t for t in asyncio.all_tasks() - before if not t.done()]
+    calls = len(mock.calls)
+    await clock.sleep(200)  # past the link drop and the arrival: neither fires after close
+    assert mock.link_up and mock._mode == "GOTO"
+    with pytest.raises(LinkError, match="mock1: hold: driver is closed"):
+        await mock.hold()
+    assert len(mock.calls) == calls  # a command after close reaches nothing
+
+
 @pytest.mark.parametrize("options", [
     {"lag_s": -1}, {"telemetry_period_s": 0}, {"bogus": 1}, {"unsupported": ["set_velocity"]},
-    {"reject": {"velocity": "no"}}, {"fail": ["fly"]},
+    {"reject": {"velocity": "no"}}, {"fail": ["fly"]}, {"late_effect": ["velocity"]}, {"unresponsive": "maybe"},
 ])
 def test_bad_options_are_config_errors(options):
     with pytest.raises(ConfigError) as info:

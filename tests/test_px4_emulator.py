@@ -325,6 +325,11 @@ def test_takeoff_climbs_reports_in_air_then_lands_and_disarms():
         assert gp.relative_alt == pytest.approx(3000, abs=20) and gp.alt == pytest.approx(491000, abs=20)
         lp = recv(conn, "LOCAL_POSITION_NED", 1)
         assert lp.z == pytest.approx(-3.0, abs=0.02) and abs(lp.vz) < 0.01
+        # arming an armed vehicle in the air: acknowledged as PX4 does, and nothing changes
+        assert command(conn, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1) == mav.MAV_RESULT_ACCEPTED
+        hb = recv(conn, "HEARTBEAT", 2)
+        assert hb.base_mode & mav.MAV_MODE_FLAG_SAFETY_ARMED and decode_custom_mode(hb.custom_mode) is Mode.AUTO_LOITER
+        assert recv(conn, "LOCAL_POSITION_NED", 1).z == pytest.approx(-3.0, abs=0.02)
         assert command(conn, mav.MAV_CMD_NAV_LAND) == mav.MAV_RESULT_ACCEPTED
         assert wait_mode(conn, Mode.AUTO_LAND, 2) is not None
         assert recv(conn, "EXTENDED_SYS_STATE", 2, lambda m: m.landed_state == mav.MAV_LANDED_STATE_LANDING)
@@ -671,6 +676,29 @@ def test_vehicle_offboard_descent_touches_down_disarms_and_can_climb_again():
     assert v.landed_state == IN_AIR and v.state()[0].z > 0.2
     _run(v, clock, 3.0, every=lambda: _offboard(v, clock, down))
     assert not v.armed and any("Disarmed by landing" in t for t in texts)
+
+
+def test_vehicle_reposition_below_the_ground_lands_beneath_the_target_then_disarms():
+    v, clock, texts = _airborne(COM_DISARM_LAND=1.0)
+    assert v.reposition(Vec3(4.0, 3.0, -20.0), 5.0) == ACCEPTED
+    lowest = math.inf
+    for _ in range(60):
+        _run(v, clock, 0.05)
+        lowest = min(lowest, v.state()[0].z)
+    p, vel = v.state()
+    assert lowest == 0.0 and p == pytest.approx((4.0, 3.0, 0.0), abs=1e-6) and vel.norm() == 0
+    assert v.landed_state == ON_GROUND and v.armed and any("Landing detected" in t for t in texts)
+    _run(v, clock, 1.1)
+    assert not v.armed and any("Disarmed by landing" in t for t in texts)
+
+
+def test_vehicle_arm_in_the_air_is_accepted_and_changes_nothing():
+    v, clock, texts = _airborne()
+    before = (v.state(), v.mode, v.landed_state, len(texts))
+    assert v.arm() == ACCEPTED
+    assert v.arm(force=True) == ACCEPTED
+    _run(v, clock, 1.0)
+    assert (v.state(), v.mode, v.landed_state, len(texts)) == before and v.armed
 
 
 def test_vehicle_rtl_returns_home_and_lands():
