@@ -857,3 +857,160 @@ async def test_bounds_apply_to_the_operator_path():
     assert names(mock) == ["arm", "takeoff"]  # none reached the vehicle
     assert v.autonomy  # and a refused operator command does not take over
     await v.close()
+
+
+# -- one command at a time; a cancelled command's late effect ------------------------------------------
+
+class CountingMock(MockDriver):
+    """Records, in one sequence with the gate's changes, each command reaching the vehicle, and how many
+    are in flight at once."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self.sequence: list[tuple[str, str]] = []
+        self.in_flight = self.most_in_flight = 0
+
+    async def _command(self, command, *args, **kwargs):
+        self.sequence.append(("call", command))
+        self.in_flight += 1
+        self.most_in_flight = max(self.most_in_flight, self.in_flight)
+        try:
+            await super()._command(command, *args, **kwargs)
+        finally:
+            self.in_flight -= 1
+
+
+def counting_vehicle(lag_s: float, late: bool) -> tuple[CountingMock, Vehicle]:
+    from hail.driver import VehicleSpec
+
+    options = {"lag_s": lag_s, "late_effect": ["goto", "set_velocity", "hold", "land"] if late else []}
+    mock = CountingMock(VehicleSpec("c1", "mock", start=Vec3(), options=options))
+
+    def on_event(kind, rec):
+        if kind == "event" and rec["event"] in ("autonomy_on", "autonomy_off"):
+            mock.sequence.append(("gate", rec["event"]))
+
+    return mock, Vehicle(mock, bounds=BOUNDS, max_telemetry_age_s=MAX_AGE_S, on_event=on_event)
+
+
+async def test_a_command_that_takes_effect_after_its_cancellation_is_followed_by_the_hold():
+    mock, v = counting_vehicle(lag_s=2.0, late=True)
+    await fly(v)
+    v.set_autonomy(True)
+    start = v.state.position
+    task = asyncio.ensure_future(v.agent.goto((30, 0, 10), 3))
+    await clock.sleep(0.5)  # the goto is on its way to the vehicle
+    v.set_autonomy(False)
+    with pytest.raises(CommandCancelled) as info:
+        await task
+    assert info.value.cause is Reason.NOT_AUTONOMOUS
+    await clock.sleep(5)
+    late = [a for a in mock.applied if a.call.command == "goto"]
+    assert len(late) == 1 and late[0].after_cancel  # the vehicle did carry it out, 2 s after it was sent
+    assert mock.applied[-1].call.command == "hold"
+    assert mock.applied[-1].time_s >= late[0].time_s  # the hold came after it, not before
+    assert mock.most_in_flight == 1
+    s = v.state
+    # it flew the late goto for as long as the hold took to be acknowledged (2 s at 3 m/s), then stopped
+    assert s.mode == "HOLD" and s.position.dist(start + Vec3(6.0, 0, 0)) < 1e-9
+    await clock.sleep(5)
+    assert v.state.position == s.position
+    await v.close()
+
+
+async def test_two_tasks_commanding_one_agent_take_turns_and_the_latest_wins():
+    mock, v = counting_vehicle(lag_s=1.0, late=False)
+    await fly(v)
+    v.set_autonomy(True)
+    first = asyncio.ensure_future(v.agent.goto((30, 0, 10), 3))
+    await clock.sleep(0.3)
+    second = asyncio.ensure_future(v.agent.goto((0, 30, 10), 3))
+    with pytest.raises(CommandCancelled) as info:
+        await first
+    assert info.value.cause is Reason.CANCELLED and "superseded by goto" in info.value.detail
+    cmd = await second
+    assert cmd.target == Vec3(0, 30, 10) and v.autonomy  # supersession does not close the gate
+    assert [a.call.args[0] for a in mock.applied if a.call.command == "goto"] == [Vec3(0, 30, 10)]
+    assert mock.most_in_flight == 1
+    arrived = await cmd.arrived(timeout_s=30)
+    assert arrived.position.dist(Vec3(0, 30, 10)) <= 0.5
+    await v.close()
+
+
+async def test_a_command_waiting_its_turn_is_dropped_when_a_newer_one_comes():
+    mock, v = counting_vehicle(lag_s=1.0, late=True)
+    await fly(v)
+    v.set_autonomy(True)
+    tasks = [asyncio.ensure_future(v.agent.goto((10.0 * k, 0, 10), 3)) for k in (1, 2, 3)]
+    results = await asyncio.gather(*tasks, return_exceptions=True)
+    assert [type(r).__name__ for r in results] == ["CommandCancelled", "CommandCancelled", "Command"]
+    # the first was in flight (and, being late, still took effect); the second never reached the vehicle
+    assert [c.args[0].x for c in mock.commands("goto")[-2:]] == [10.0, 30.0]
+    assert mock.applied[-1].call.args[0] == Vec3(30, 0, 10)
+    await v.close()
+
+
+_actions = st.sampled_from(["a_goto", "b_goto", "a_velocity", "b_velocity", "close", "open", "open",
+                            "op_hold"])
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(lag_s=st.sampled_from([0.0, 0.05, 0.4, 1.2]), late=st.booleans(),
+       script=st.lists(st.tuples(st.sampled_from([0.0, 0.0, 0.1, 0.3, 0.7, 1.5]), _actions), min_size=3,
+                       max_size=25))
+def test_commands_never_overlap_and_a_closed_gate_always_ends_holding(lag_s, late, script):
+    """Two algorithm tasks and an operator command one vehicle at random moments while the gate opens
+    and closes; commands may take effect after their cancellation. Whatever happens: at most one
+    command is in flight at the vehicle, no algorithm command reaches it while the gate is closed,
+    and after each closing the last command the vehicle carries out is a hold."""
+
+    async def main():
+        mock, v = counting_vehicle(lag_s, late)
+        await fly(v)
+        v.set_autonomy(True)
+        mock.sequence.append(("gate", "autonomy_on"))
+        tasks = []
+
+        async def algorithm(command):
+            try:
+                if command == "goto":
+                    await v.agent.goto((float(len(tasks) % 7) * 5.0, 5.0, 12.0), 2.0)
+                else:
+                    await v.agent.set_velocity((0.5, -0.5, 0.0))
+            except CommandRejected:
+                pass
+
+        async def operator_hold():
+            try:
+                await v.hold()
+            except CommandRejected:
+                pass
+
+        for delay_s, action in script:
+            await clock.sleep(delay_s)
+            if action.endswith("goto") or action.endswith("velocity"):
+                tasks.append(asyncio.ensure_future(algorithm(action.split("_")[1])))
+            elif action == "close":
+                v.set_autonomy(False)
+            elif action == "open":
+                if v.ready:
+                    v.set_autonomy(True)
+            else:
+                tasks.append(asyncio.ensure_future(operator_hold()))
+        v.set_autonomy(False)
+        await asyncio.gather(*tasks)
+        await clock.sleep(10)
+        final = v.state
+        await v.close()
+        return mock, final
+
+    mock, final = run_virtual(main())
+    assert mock.most_in_flight == 1
+    gate_on = False
+    for entry in mock.sequence:
+        if entry[0] == "gate":
+            gate_on = entry[1] == "autonomy_on"
+        elif entry[1] in ("goto", "set_velocity"):
+            assert gate_on, f"an algorithm {entry[1]} reached the vehicle with the gate closed: {mock.sequence}"
+    assert mock.applied[-1].call.command == "hold", mock.applied
+    assert final.mode == "HOLD" and final.velocity.norm() == 0.0

@@ -28,7 +28,7 @@ from hail_drivers.mavsdk import MavsdkDriver  # noqa: E402
 from hail_drivers.mavsdk.connection import parse_url  # noqa: E402
 from hail_drivers.mavsdk.local_frame import LocalFrame  # noqa: E402
 from hail_drivers.mavsdk.results import translate  # noqa: E402
-from hail import (CommandCancelled, CommandRejected, ConfigError, Frame, Geodetic, LinkError, Reason, RunContext, Vec3,  # noqa: E402
+from hail import (CommandCancelled, CommandRejected, ConfigError, build_run, Frame, Geodetic, LinkError, Reason, RunContext, Vec3,  # noqa: E402
                   Vehicle, VehicleSpec, clock, parse_config, run_async)
 from hail.errors import DriverError  # noqa: E402
 from hail.testing import check_driver  # noqa: E402
@@ -264,9 +264,12 @@ async def test_a_dropped_link_is_link_lost_and_the_agent_refuses_algorithm_comma
         assert err.value.reason is Reason.LINK_LOST
 
 
+@pytest.mark.realtime
 async def test_closing_the_gate_while_offboard_start_is_in_flight_leaves_the_vehicle_holding():
-    """150 ms each way: the gate closes while MAVSDK waits for the offboard start's answer. The
-    start still takes effect on the vehicle; the hold must come after it, never before."""
+    """150 ms each way: the gate closes while MAVSDK waits for the offboard start's answer. The start
+    takes effect on the vehicle; the driver waits for its answer before unwinding, so the gate's hold
+    is the last command, the vehicle never flies the goto and is never left in offboard without
+    setpoints (no offboard-loss failsafe)."""
     async with px4("--latency-ms", "150") as ((driver,), _):
         vehicle = await _airborne(driver)
         vehicle.set_autonomy(True)
@@ -319,12 +322,63 @@ async def test_the_stigmergy_example_runs_unchanged_on_two_emulated_px4s(loss):
         assert emu.stop() == 0, emu.stderr
     assert result.stopped_by == "duration" and result.clock == "real", result.error
     assert all(udp_port_free(base + i) for i in range(2))
-    summary = result.algorithm
-    assert summary["contacts"] >= 2  # the ferries reached users and exchanged data through the radio
-    assert all(0.1 <= s <= 0.5 for s in summary["final_speeds"])
+    _assert_the_speed_rule_was_flown(result, ("ferry1", "ferry2"))
     for ferry in ("ferry1", "ferry2"):  # both flew legs the algorithm commanded
         assert result.vehicles[ferry]["accepted"] >= 2 and result.vehicles[ferry]["rejected"] == 0
-        assert len(result.recorder.series("requested_speed_m_s", ferry)) >= 1
+
+
+def _assert_the_speed_rule_was_flown(result, ferries) -> None:
+    """Every contact read a pheromone level and set the next leg's speed by eq. (1); the summary's
+    contacts and final speeds are those readings' count and the last speeds set."""
+    from hail_algorithms.stigmergy.rules import speed_for
+
+    p = result.algorithm
+    total = 0
+    for ferry in ferries:
+        readings = result.recorder.series("pheromone", ferry)
+        speeds = result.recorder.series("requested_speed_m_s", ferry)
+        assert len(speeds) == len(readings) + 1  # the first leg's speed, then one per contact
+        for (t_read, level), (t_set, speed) in zip(readings, speeds[1:]):
+            assert t_set == pytest.approx(t_read, abs=1e-3) and speed == pytest.approx(speed_for(level, 0.1, 0.5))
+        total += len(readings)
+    assert p["contacts"] == total >= 2
+    assert p["final_speeds"] == [result.recorder.series("requested_speed_m_s", f)[-1][1] for f in ferries]
+
+
+@pytest.mark.realtime
+async def test_one_ferry_losing_its_link_pauses_it_and_the_other_carries_on():
+    """Two emulator processes, one vehicle each; the second goes silent 10 s in. Its ferry waits for
+    Autonomy Mode, the other keeps visiting users, and the run ends at its duration without an error."""
+    data = yaml.safe_load((EXAMPLES / "stigmergy.yaml").read_text())
+    o = data["world"]["origin"]
+    starts = [f"{v['start'][0]},{v['start'][1]}" for v in data["vehicles"]]
+    base = free_port_range(2)
+    common = ["--count", "1", "--fix-delay", "0.2", *FAST, f"--origin={o['lat_deg']},{o['lon_deg']},{o['alt_m']}"]
+    healthy = Emulator(["--base-port", str(base), *common, "--start", starts[0]], 1)
+    failing = Emulator(["--base-port", str(base + 1), *common, "--start", starts[1], "--drop-link-after", "10"], 1)
+    try:
+        cfg = _stigmergy_on_px4(base, 30.0)
+        for v in cfg["vehicles"]:
+            v["options"] = {"system_id": 1}  # one vehicle per emulator process: each is system 1
+        run = build_run(parse_config(cfg))
+        contacts: list[dict] = []
+        gate_off: list[tuple[float, str]] = []
+        run.events.listen(lambda kind, rec: contacts.append(rec) if kind == "contact" else
+                          gate_off.append((clock.now(), rec["vehicle"])) if kind == "event" and
+                          rec["event"] == "autonomy_off" else None)
+        result = await run_async(run, stop_on_signals=False)
+    finally:
+        assert healthy.stop() == 0, healthy.stderr
+        assert failing.stop() == 0, failing.stderr
+    assert result.stopped_by == "duration" and result.error is None, result.error
+    assert result.algorithm.get("stopped") is None  # no ferry's program ended
+    assert result.algorithm["pauses"] == {"ferry2": 1}  # it waited for Autonomy Mode, once
+    paused_at_s, who = gate_off[0]  # the first closing: ferry2's link, before the run's end closes all
+    assert who == "ferry2" and 10.0 < paused_at_s < 15.0
+    late = [c for c in contacts if c["t"] > paused_at_s and "ferry1" in (c["sender"], c["receiver"])]
+    assert late, "the healthy ferry stopped visiting users when the other lost its link"
+    assert not [c for c in contacts if c["t"] > paused_at_s + 1.0 and "ferry2" in (c["sender"], c["receiver"])]
+    assert result.vehicles["ferry1"]["rejected"] == 0
 
 
 @pytest.mark.realtime
