@@ -492,3 +492,23 @@ async def test_a_goto_without_a_speed_climbs_within_the_vertical_limit():
     await v.agent.goto((20.0, 0.0, 14.0))  # level: the speed limit itself
     assert mock.commands("goto")[-1].args[1] == 5.0
     await v.close()
+
+
+async def test_every_wait_an_algorithm_can_time_out_on_raises_a_hail_error():
+    from hail import AutonomyTimeout, HailError, WaitTimeout
+    from hail.testing import MockDriver
+
+    v = Vehicle(MockDriver.create("w1"))
+    await v.connect()
+    with pytest.raises(AutonomyTimeout) as info:
+        await v.agent.wait_autonomous(timeout_s=2.0)
+    assert isinstance(info.value, HailError) and isinstance(info.value, TimeoutError)
+    assert "2 s" in str(info.value) and clock.now() == pytest.approx(2.0)
+    with pytest.raises(WaitTimeout):
+        async with clock.timeout(1.5):
+            await clock.sleep(10)
+    with pytest.raises(WaitTimeout):
+        await clock.wait_for(clock.sleep(10), 0.5)
+    with pytest.raises(WaitTimeout):  # and a vehicle state that never comes
+        await v.wait_until(lambda s: s.in_air, 1.0)
+    await v.close()

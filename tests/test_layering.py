@@ -186,3 +186,62 @@ def test_algorithms_import_no_driver_and_no_vendor_library():
 @pytest.mark.parametrize("path", ALGORITHM_FILES, ids=lambda p: p.name)
 def test_algorithms_never_read_a_wall_clock(path):
     assert wall_clock_uses(path.read_text()) == []
+
+
+def _module_level_imports(path: Path) -> set[str]:
+    """What a module imports when it is imported: top-level statements only (not inside a function, not
+    under ``if TYPE_CHECKING``)."""
+    tree = ast.parse(path.read_text())
+    mod = _module_of(path)
+    found: set[str] = set()
+    for node in tree.body:
+        if isinstance(node, (ast.Import, ast.ImportFrom)):
+            found |= {name for _, name in imported_modules(ast.unparse(node), mod, path.name == "__init__.py")}
+    return found
+
+
+def _cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        stack.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                return stack[stack.index(nxt):] + [nxt]
+            if state.get(nxt) is None and (found := visit(nxt)):
+                return found
+        state[node] = 2
+        stack.pop()
+        return None
+
+    for node in sorted(graph):
+        if state.get(node) is None and (found := visit(node)):
+            return found
+    return None
+
+
+def test_the_cycle_finder_can_fail():
+    assert _cycle({"a": {"b"}, "b": {"c"}, "c": {"a"}}) == ["a", "b", "c", "a"]
+    assert _cycle({"a": {"b"}, "b": {"c"}, "c": set()}) is None
+
+
+def test_nothing_in_hail_imports_in_a_circle():
+    """Module-level imports between hail's own modules form no cycle (a package's ``__init__``
+    re-exporting its modules is not counted: it is what importing the package means)."""
+    modules = {_module_of(f): f for f in HAIL_FILES}
+    graph: dict[str, set[str]] = {}
+    for mod, path in modules.items():
+        if path.name == "__init__.py":
+            continue
+        deps = set()
+        for name in _module_level_imports(path):
+            while name and name not in modules:  # "hail.types.Vec3" -> "hail.types"
+                name = name.rpartition(".")[0]
+            if name and name != mod and modules[name].name != "__init__.py":
+                deps.add(name)
+        graph[mod] = deps
+    assert _cycle(graph) is None, f"import cycle: {' -> '.join(_cycle(graph))}"
+    # and no type-only import standing in for one either
+    assert not [f for f in HAIL_FILES if "TYPE_CHECKING" in f.read_text()]
