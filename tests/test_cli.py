@@ -30,6 +30,29 @@ def hail(*args, cwd: Path, timeout: float = 60, env: dict | None = None) -> subp
                           stdin=subprocess.DEVNULL, env={**os.environ, **(env or {})})
 
 
+def hail_in_process(*args, cwd: Path) -> subprocess.CompletedProcess:
+    """``hail.cli.main`` called in this process, its exit code and output captured as a process's
+    would be: for the many cases that differ only in the configuration's content (a process start
+    costs about 0.4 s of imports; the process boundary itself is covered by ``hail(...)`` tests)."""
+    import contextlib
+    import io
+
+    from hail.cli import main
+
+    out, err = io.StringIO(), io.StringIO()
+    here = os.getcwd()
+    os.chdir(cwd)
+    try:
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+            try:
+                code = main([str(a) for a in args])
+            except SystemExit as exc:  # argparse
+                code = exc.code
+    finally:
+        os.chdir(here)
+    return subprocess.CompletedProcess(["hail", *map(str, args)], code, out.getvalue(), err.getvalue())
+
+
 def assert_one_line_error(proc: subprocess.CompletedProcess, code: int = 2) -> str:
     assert proc.returncode == code, (proc.returncode, proc.stdout, proc.stderr)
     assert "Traceback" not in proc.stderr and "Traceback" not in proc.stdout
@@ -76,7 +99,7 @@ def test_validate_unknown_driver(tmp_path):
 ])
 def test_validate_bad_values(tmp_path, example, mutate, fragment):
     mutate(example)
-    line = assert_one_line_error(hail("validate", write_yaml(tmp_path / "bad.yaml", example), cwd=tmp_path))
+    line = assert_one_line_error(hail_in_process("validate", write_yaml(tmp_path / "bad.yaml", example), cwd=tmp_path))
     assert fragment in line
 
 
@@ -105,7 +128,7 @@ def test_validate_lists_every_error_one_line_each(tmp_path, example):
 ])
 def test_validate_names_the_rule_a_degenerate_fence_breaks(tmp_path, example, polygon, rule):
     example["world"]["geofence"]["polygon"] = polygon
-    line = assert_one_line_error(hail("validate", write_yaml(tmp_path / "bad.yaml", example), cwd=tmp_path))
+    line = assert_one_line_error(hail_in_process("validate", write_yaml(tmp_path / "bad.yaml", example), cwd=tmp_path))
     assert line.startswith(f"hail: error: {rule}")
 
 
@@ -247,6 +270,7 @@ def real_time_config(tmp_path: Path, example: dict) -> Path:
     return write_yaml(tmp_path / "realtime.yaml", example)
 
 
+@pytest.mark.slow  # a real-time run in a process of its own
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
 def test_signal_stops_a_real_time_run_cleanly(tmp_path, example, sig):
     cfg = real_time_config(tmp_path, example)
