@@ -126,6 +126,14 @@ def test_a_goto_below_the_ground_flies_to_the_ground_beneath_the_target():
     assert not f.in_air and f.touchdown_s is None and f.armed  # touchdown does not disarm
 
 
+def test_an_accelerated_goto_that_overshoots_towards_the_ground_stops_on_it():
+    f = Flight(Vec3(0, 0, 1), in_air=True, armed=True)
+    f.velocity(0.0, Vec3(0, 0, -4))  # diving at 4 m/s: 0.25 s from the ground
+    f.goto(0.0, Vec3(0, 0, 0.5), 4.0, max_accel_m_s2=1.0)  # cannot brake within 0.5 m: it would dip 8 m below
+    assert f.touchdown_s is not None and f.touchdown_s < 0.3
+    assert min(f.position_at(0.01 * i).z for i in range(2000)) == 0.0
+
+
 def test_touch_down_stops_a_vehicle_still_moving():
     f = Flight(Vec3(0, 0, 0.5), in_air=True, armed=True)
     f.velocity(0.0, Vec3(1, 0, 0))  # level flight: no contact

@@ -1,9 +1,10 @@
 """SimDriver: a simulated vehicle whose motion is analytic and whose events are loop timers.
 
-There is no stepping loop. A command replaces the vehicle's Motion and schedules
-one timer for the moment the manoeuvre completes (arrival, altitude reached,
-touchdown); on the virtual-time loop the clock jumps straight to it. State
-between events is evaluated from the Motion when asked.
+The vehicle is the shared virtual-vehicle model (``hail.model.Flight``). There is no
+stepping loop: a command replaces the flight's Motion and schedules one timer for the
+moment the manoeuvre completes (arrival, altitude reached, touchdown, which includes a
+descent stopped by the ground); on the virtual-time loop the clock jumps straight to it.
+State between events is evaluated from the Motion when asked.
 """
 
 from __future__ import annotations

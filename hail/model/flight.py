@@ -142,11 +142,18 @@ class Flight:
         """Fly straight to ``target`` (to the ground beneath it when it is below the ground)."""
         if not self.in_air:
             raise Refused("not in air")
-        if target.z < self.ground_z:
-            target = Vec3(target.x, target.y, self.ground_z)
+        ground_z = self.ground_z
+        if target.z < ground_z:
+            target = Vec3(target.x, target.y, ground_z)
         # Without an acceleration limit the speed jumps to cruise: the current velocity is not needed.
         p, v = self._start(t_s, velocity=max_accel_m_s2 is not None)
-        return self.fly(plan_goto(t_s, p, v, target, speed_m_s, max_accel_m_s2, stop_at_target))
+        motion = plan_goto(t_s, p, v, target, speed_m_s, max_accel_m_s2, stop_at_target)
+        if max_accel_m_s2 is None and p.z > ground_z and target.z > ground_z:
+            # A straight line between two points above the ground stays above it (only a braking
+            # overshoot can dip below the line's ends): the simulator's usual goto skips the search.
+            self.motion, self.touchdown_s = motion, None
+            return motion
+        return self.fly(motion)
 
     def velocity(self, t_s: float, velocity: Vec3, max_accel_m_s2: float | None = None) -> Motion:
         """Fly at ``velocity`` until told otherwise (or until the ground stops it)."""
