@@ -83,7 +83,7 @@ def test_validate_ok(tmp_path):
 
 
 def test_validate_unknown_driver(tmp_path):
-    line = assert_one_line_error(hail("validate", DATA / "unknown_driver.yaml", cwd=tmp_path))
+    line = assert_one_line_error(hail_in_process("validate", DATA / "unknown_driver.yaml", cwd=tmp_path))
     assert line == "hail: error: vehicles[1].driver: unknown driver 'simm' (expected one of: mavsdk, mock, sim)"
 
 
@@ -133,34 +133,34 @@ def test_validate_names_the_rule_a_degenerate_fence_breaks(tmp_path, example, po
 
 
 def test_validate_invalid_yaml(tmp_path):
-    line = assert_one_line_error(hail("validate", DATA / "invalid_yaml.yaml", cwd=tmp_path))
+    line = assert_one_line_error(hail_in_process("validate", DATA / "invalid_yaml.yaml", cwd=tmp_path))
     assert "is not valid YAML at line 6" in line
 
 
 def test_validate_non_mapping_and_missing_files(tmp_path):
-    line = assert_one_line_error(hail("validate", DATA / "not_a_mapping.yaml", cwd=tmp_path))
+    line = assert_one_line_error(hail_in_process("validate", DATA / "not_a_mapping.yaml", cwd=tmp_path))
     assert "must be a mapping" in line
-    line = assert_one_line_error(hail("validate", tmp_path / "nope.yaml", cwd=tmp_path))
+    line = assert_one_line_error(hail_in_process("validate", tmp_path / "nope.yaml", cwd=tmp_path))
     assert "cannot read" in line and "nope.yaml" in line
 
 
 def test_run_bad_file_with_overrides_is_still_a_config_error(tmp_path):
-    line = assert_one_line_error(hail("run", DATA / "not_a_mapping.yaml", "--driver", "mock", cwd=tmp_path))
+    line = assert_one_line_error(hail_in_process("run", DATA / "not_a_mapping.yaml", "--driver", "mock", cwd=tmp_path))
     assert "must be a mapping" in line
     f = tmp_path / "run_is_a_number.yaml"
     f.write_text("run: 5\nvehicles: [{id: a}]\nalgorithm: {name: patrol}\n")
-    line = assert_one_line_error(hail("run", f, "--duration", "3", cwd=tmp_path))
+    line = assert_one_line_error(hail_in_process("run", f, "--duration", "3", cwd=tmp_path))
     assert "hail: error: run: " in line
 
 
 def test_usage_errors_exit_2(tmp_path):
-    proc = hail(cwd=tmp_path)
+    proc = hail_in_process(cwd=tmp_path)
     assert proc.returncode == 2 and "usage: hail" in proc.stderr and "Traceback" not in proc.stderr
-    proc = hail("run", EXAMPLE, "--log-format", "xml", cwd=tmp_path)
+    proc = hail_in_process("run", EXAMPLE, "--log-format", "xml", cwd=tmp_path)
     assert proc.returncode == 2 and "invalid choice" in proc.stderr
-    proc = hail("run", EXAMPLE, "--duration", "soon", cwd=tmp_path)
+    proc = hail_in_process("run", EXAMPLE, "--duration", "soon", cwd=tmp_path)
     assert proc.returncode == 2 and "invalid float value" in proc.stderr
-    line = assert_one_line_error(hail("run", EXAMPLE, "--driver", "simm", cwd=tmp_path))
+    line = assert_one_line_error(hail_in_process("run", EXAMPLE, "--driver", "simm", cwd=tmp_path))
     assert line == "hail: error: defaults.driver: unknown driver 'simm' (expected one of: mavsdk, mock, sim)"
 
 
