@@ -9,7 +9,6 @@ Motion where it meets the ground.
 
 from __future__ import annotations
 
-import bisect
 import math
 from dataclasses import dataclass
 
