@@ -144,10 +144,18 @@ def test_without_the_mavsdk_package_the_driver_says_what_to_install(monkeypatch)
 
 @pytest.mark.realtime
 async def test_check_driver_passes_against_the_emulator():
+    silent_port = free_port_range(1)  # nothing sends there: no autopilot ever answers
+
+    def unresponsive() -> MavsdkDriver:
+        return MavsdkDriver(VehicleSpec("silent", "mavsdk", f"udpin://127.0.0.1:{silent_port}"),
+                            RunContext(frame=Frame(Geodetic(*ORIGIN))))
+
     async with px4() as ((driver,), _):
-        report = await check_driver(driver, raise_on_failure=False, step_timeout_s=20)
+        report = await check_driver(driver, unresponsive=unresponsive, raise_on_failure=False, step_timeout_s=20)
     assert report.ok, report.failed
+    assert report.not_applicable == []
     assert "goto honours the commanded speed" in report.passed
+    assert udp_port_free(silent_port)
 
 
 @pytest.mark.realtime
@@ -242,7 +250,7 @@ async def test_a_command_whose_acknowledgement_is_lost_counts_when_the_vehicle_c
         assert vehicle.state.armed or (await vehicle.wait_until(lambda s: s.armed, 1)).armed
         await vehicle.takeoff(2.0)
         await vehicle.wait_until(lambda s: s.in_air and abs(s.position.z - 2.0) < 0.05, 15)
-        assert vehicle.counts == {"accepted": 2, "rejected": 0}
+        assert vehicle.counts == {"accepted": 2, "rejected": 0, "cancelled": 0}
 
 
 @pytest.mark.realtime

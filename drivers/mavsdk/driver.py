@@ -17,6 +17,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from hail import clock
 from hail.driver import Driver, RunContext, VehicleSpec
+from hail.driver_kit import LinkGuard, TelemetryQueue
 from hail.errors import CommandRejected, ConfigError, DriverError, HailError, LinkError, Reason
 from hail.types import Telemetry, Vec3
 
@@ -85,19 +86,17 @@ class MavsdkDriver(Driver):
         self._system = self._action = self._offboard = self._telemetry = None
         self._feed: Feed | None = None
         self._stream: SetpointStream | None = None
-        self._queue: asyncio.Queue[Telemetry | None] = asyncio.Queue()
+        self._samples = TelemetryQueue()
         self._inflight: set[asyncio.Future] = set()
         self._offboard_on = False  # we started offboard and the vehicle has not left it since
         self._offboard_since_s = 0.0
         self._offboard_seen = False  # the vehicle has reported OFFBOARD since we started it
         self.cancelled_outcome: str | None = None  # of the last call cancelled in flight: accepted/refused/unknown
-        self._connected = self._closed = False
+        self._link = LinkGuard(spec.vehicle_id)
 
     # -- lifecycle ---------------------------------------------------------
     async def connect(self, timeout_s: float = 10.0) -> None:
-        if self._closed:
-            raise LinkError(f"{self.vehicle_id}: driver is closed")
-        if self._connected:
+        if not self._link.should_connect():
             return
         loop = asyncio.get_running_loop()
         deadline = loop.time() + timeout_s
@@ -115,12 +114,12 @@ class MavsdkDriver(Driver):
             raise
         except Exception as exc:  # anything MAVSDK raises while setting up
             raise translate(exc, "connect") from exc
-        self._feed = Feed(self._telemetry, self.local, self.opts.link_timeout_s, self._queue.put_nowait,
+        self._feed = Feed(self._telemetry, self.local, self.opts.link_timeout_s, self._samples.put,
                           self._on_link, self._on_mode)
         self._feed.start()
         self._stream = SetpointStream(self._offboard, self.local, self.opts.setpoint_rate_hz,
                                       self.opts.command_timeout_s, lambda: self._feed.yaw_ned_deg)
-        self._connected = True
+        self._link.connected = True
         # Connected means a position, the local frame and every flag: until then no sample is whole.
         if not await self._until(lambda: self._feed.complete, deadline - loop.time()):
             missing = "position" if not self._feed.position.is_finite() else \
@@ -140,9 +139,8 @@ class MavsdkDriver(Driver):
         return True
 
     async def close(self) -> None:
-        if self._closed:
+        if not self._link.should_close():
             return
-        self._closed = True
         if self._stream is not None:
             await self._stream.stop()
         if self._feed is not None:
@@ -157,18 +155,16 @@ class MavsdkDriver(Driver):
             log.warning("%s: %d MAVSDK call(s) still running; plugins left alive", self.vehicle_id,
                         len(self._inflight))
         self._offboard = self._action = self._telemetry = self._system = None
-        if self._connected:
+        if self._link.connected:
             self._connection.release(self.system_id)
             if not self._connection.in_use and not self._inflight:
                 await self._connection.aclose()
-        self._connected = False
-        self._queue.put_nowait(None)
+        self._link.connected = False
+        self._samples.end()
 
     # -- telemetry ---------------------------------------------------------
-    async def telemetry(self) -> AsyncIterator[Telemetry]:
-        while (sample := await self._queue.get()) is not None:
-            yield sample
-        self._queue.put_nowait(None)  # a later iterator ends too
+    def telemetry(self) -> AsyncIterator[Telemetry]:
+        return self._samples.stream()
 
     # The two callbacks below only record that the vehicle left offboard and idle the stream (no
     # task is cancelled from a callback): the next command, which the agent serialises, takes it on.
@@ -196,8 +192,7 @@ class MavsdkDriver(Driver):
 
     # -- calls -------------------------------------------------------------
     def _check_link(self, command: str) -> None:
-        if not self._connected:
-            raise LinkError(f"{self.vehicle_id}: {command} while not connected")
+        self._link.require_connected(command)  # before connect, after close
         if not self._feed.connected:
             raise LinkError(f"{self.vehicle_id}: {command}: link lost")
 
@@ -251,6 +246,7 @@ class MavsdkDriver(Driver):
         await self._call(f"{command} setpoint", lambda: self._stream.send_now(plan(clock.now())), words=False)
         if not self._offboard_active():
             self._stream.start()
+            self.cancelled_outcome = None  # a cancellation in the lead: the start was never sent
             try:
                 await clock.sleep(self.opts.offboard_lead_s)
                 await self._call(command, self._offboard.start, effect=self._mode_is(OFFBOARD))
@@ -280,6 +276,7 @@ class MavsdkDriver(Driver):
         return lambda: self._feed.mode in modes
 
     async def arm(self) -> None:
+        self._check_link("arm")
         await self._call("arm", self._action.arm, effect=lambda: self._feed.armed)
 
     async def takeoff(self, altitude_m: float) -> None:
