@@ -11,10 +11,9 @@ from __future__ import annotations
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from hail import Algorithm, AlgorithmContext, CommandRejected, HailError
+from hail import Algorithm, AlgorithmContext, CommandRejected, HailError, together
 
 from .autonomy import gate_closed, wait_for_autonomy
-from .tasks import run_programs
 
 
 class PatrolParams(BaseModel):
@@ -37,7 +36,7 @@ class Patrol(Algorithm):
 
     async def run(self, ctx: AlgorithmContext) -> None:
         n = len(ctx.agents)
-        await run_programs((f"patrol-{agent.id}", self._patrol_or_stop(ctx, agent, k * len(self.params.waypoints) // n))
+        await together((f"patrol-{agent.id}", self._patrol_or_stop(ctx, agent, k * len(self.params.waypoints) // n))
                            for k, agent in enumerate(ctx.agents))
 
     async def _patrol_or_stop(self, ctx: AlgorithmContext, agent, first: int) -> None:

@@ -27,6 +27,7 @@ from .frames import Frame
 from .recorder import Recorder
 from .runner import RunResult, run, run_async
 from .swarm import Swarm
+from .together import together
 from .types import Geodetic, State, Telemetry, Vec3
 from .vehicle import Vehicle
 from .vloop import VirtualTimeLoop, run_virtual
@@ -34,9 +35,10 @@ from .vloop import VirtualTimeLoop, run_virtual
 __version__ = "0.1.0"
 
 __all__ = [
-    "Algorithm", "AlgorithmContext", "ArrivalTimeout", "AutonomyTimeout", "Bounds", "Command", "CommandCancelled",
-    "CommandRejected", "Config", "ConfigError", "DeadlockError", "Driver", "DriverError", "Event", "EventStream", "Frame", "Geodetic",
-    "Geofence", "HailError", "Limits", "LinkError", "MobilityAgent", "PluginNotFound", "Reason", "Recorder",
-    "Run", "RunContext", "RunResult", "State", "Swarm", "Telemetry", "Vec3", "Vehicle", "VehicleSpec",
-    "VirtualTimeLoop", "WaitTimeout", "build_run", "clock", "load_config", "parse_config", "run", "run_async", "run_virtual",
+    "Algorithm", "AlgorithmContext", "ArrivalTimeout", "AutonomyTimeout", "Bounds", "Command",
+    "CommandCancelled", "CommandRejected", "Config", "ConfigError", "DeadlockError", "Driver", "DriverError",
+    "Event", "EventStream", "Frame", "Geodetic", "Geofence", "HailError", "Limits", "LinkError",
+    "MobilityAgent", "PluginNotFound", "Reason", "Recorder", "Run", "RunContext", "RunResult", "State",
+    "Swarm", "Telemetry", "Vec3", "Vehicle", "VehicleSpec", "VirtualTimeLoop", "WaitTimeout", "build_run",
+    "clock", "load_config", "parse_config", "run", "run_async", "run_virtual", "together",
 ]

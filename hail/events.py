@@ -10,12 +10,13 @@ slow. Such a subscriber never slows the run: when it lags, the oldest items are 
 
 from __future__ import annotations
 
-import asyncio
-from collections import deque
 from typing import Callable, Iterable, NamedTuple
+
+from .streams import Subscription
 
 KINDS = ("state", "command", "event", "contact", "variable")
 Listener = Callable[[str, dict], None]
+_PLACEHOLDER = "_coalesced"  # a queued state stands for the newest of its vehicle
 
 
 class Event(NamedTuple):
@@ -23,19 +24,14 @@ class Event(NamedTuple):
     record: dict  # a "state" record holds the State under "state"; the others carry "t" (run seconds)
 
 
-class EventSubscription:
+class EventSubscription(Subscription[Event]):
     """One subscriber's stream (``async for event in sub``); ``close()`` ends it."""
 
     def __init__(self, stream: "EventStream", kinds: frozenset[str] | None, maxlen: int, coalesce_states: bool):
-        self._stream = stream
+        super().__init__(stream, maxlen)
         self.kinds = kinds
-        self._items: deque = deque()
-        self._maxlen = maxlen
         self._coalesce = coalesce_states
         self._latest_state: dict[str, Event] = {}  # vehicle -> newest state not yet read (coalescing)
-        self._wakeup: asyncio.Future | None = None
-        self._ended = False
-        self.dropped = 0
         self.coalesced = 0
 
     def _push(self, event: Event) -> None:
@@ -46,49 +42,16 @@ class EventSubscription:
                 self.coalesced += 1
                 return
             self._latest_state[vehicle] = event
-            event = Event("state", {"vehicle": vehicle, "_coalesced": True})
-        if len(self._items) >= self._maxlen:
-            old = self._items.popleft()
-            if old.record.get("_coalesced"):
-                self._latest_state.pop(old.record["vehicle"], None)
-            self.dropped += 1
-        self._items.append(event)
-        w = self._wakeup
-        if w is not None and not w.done():
-            w.set_result(None)
+            event = Event("state", {"vehicle": vehicle, _PLACEHOLDER: True})
+        if len(self._items) == self._items.maxlen and self._items[0].record.get(_PLACEHOLDER):
+            self._latest_state.pop(self._items[0].record["vehicle"], None)  # about to be dropped
+        super()._push(event)
 
-    def __aiter__(self):
-        return self
-
-    async def __anext__(self) -> Event:
-        while not self._items:
-            if self._ended:
-                raise StopAsyncIteration
-            self._wakeup = asyncio.get_running_loop().create_future()
-            try:
-                await self._wakeup
-            finally:
-                self._wakeup = None
+    def _take(self) -> Event:
         event = self._items.popleft()
-        if event.record.get("_coalesced"):
+        if event.record.get(_PLACEHOLDER):
             return self._latest_state.pop(event.record["vehicle"])
         return event
-
-    def get_nowait(self) -> Event | None:
-        """The next event if one is queued, else None (for pollers)."""
-        if not self._items:
-            return None
-        event = self._items.popleft()
-        if event.record.get("_coalesced"):
-            return self._latest_state.pop(event.record["vehicle"])
-        return event
-
-    def close(self) -> None:
-        self._stream._subs.discard(self)
-        self._ended = True
-        w = self._wakeup
-        if w is not None and not w.done():
-            w.set_result(None)
 
 
 class EventStream:

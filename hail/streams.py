@@ -43,7 +43,14 @@ class Subscription(Generic[T]):
                 await self._wakeup
             finally:
                 self._wakeup = None
+        return self._take()
+
+    def _take(self) -> T:
         return self._items.popleft()
+
+    def get_nowait(self) -> T | None:
+        """The next item if one is queued, else None (for pollers)."""
+        return self._take() if self._items else None
 
     def close(self) -> None:
         self._owner._subs.discard(self)

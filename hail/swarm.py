@@ -9,27 +9,8 @@ from typing import Awaitable, Callable, Iterable
 
 from . import clock
 from .errors import CommandRejected, HailError, Reason
+from .together import together
 from .vehicle import Vehicle
-
-
-async def all_or_first_error(coros: Iterable[Awaitable]) -> list:
-    """Await all concurrently in a task group; on a failure the siblings are cancelled and awaited,
-    and the first failure is raised as itself (not wrapped in an ExceptionGroup)."""
-    try:
-        async with asyncio.TaskGroup() as group:
-            tasks = [group.create_task(c) for c in coros]
-    except BaseExceptionGroup as eg:
-        first = next((e for e in _leaves(eg) if not isinstance(e, asyncio.CancelledError)), eg)
-        raise first from (eg if len(eg.exceptions) > 1 else None)
-    return [t.result() for t in tasks]
-
-
-def _leaves(eg: BaseExceptionGroup):
-    for e in eg.exceptions:
-        if isinstance(e, BaseExceptionGroup):
-            yield from _leaves(e)
-        else:
-            yield e
 
 
 class Swarm:
@@ -56,7 +37,7 @@ class Swarm:
         results hold the exceptions instead."""
         if return_exceptions:  # nothing is cancelled: gather awaits every call
             return await asyncio.gather(*(fn(v) for v in self.vehicles), return_exceptions=True)
-        return await all_or_first_error(fn(v) for v in self.vehicles)
+        return await together(fn(v) for v in self.vehicles)
 
     async def connect(self, timeout_s: float) -> None:
         await self.each(lambda v: v.connect(timeout_s))
@@ -111,7 +92,7 @@ class Swarm:
             at_layer.add(v.id)
 
         try:
-            await all_or_first_error(settled(v) for v in climbing)
+            await together(settled(v) for v in climbing)
         except TimeoutError:
             late = [v.id for v in climbing if v.id not in at_layer]  # ready is not enough: at altitude
             raise CommandRejected(Reason.NOT_READY, f"not at launch altitude within {timeout_s:g} s: "

@@ -13,7 +13,7 @@ import pytest
 
 import hail
 from hail import ConfigError, LinkError, clock
-from hail.comms import DiskLink, InProcessMedium, LogNormalShadowing, Medium, Message, Radio, link_model
+from hail.comms import DiskLink, InProcessMedium, LogNormalShadowing, Medium, Message, link_model
 from hail.world import medium_of
 
 RNG = np.random.default_rng(0)  # the disk model ignores it

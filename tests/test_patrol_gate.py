@@ -5,7 +5,6 @@ refusal ends that vehicle's patrol alone. The patrol example (three vehicles, a 
 
 from __future__ import annotations
 
-import asyncio
 import math
 from pathlib import Path
 
@@ -13,30 +12,12 @@ import pytest
 
 import hail
 from hail import clock
+from operator_script import Operator
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "patrol.yaml"
 SPEED_M_S = 2.0
 TOLERANCE_M = 0.2  # PatrolParams' default arrival tolerance
-
-
-class Operator:
-    """A console-shaped operator: runs ``script(swarm)`` from the moment the runner attaches it."""
-
-    stop_requested = False
-
-    def __init__(self, script):
-        self.script = script
-        self.task: asyncio.Task | None = None
-
-    def attach(self, swarm, cfg, stop=None) -> None:
-        self.task = asyncio.get_running_loop().create_task(self.script(swarm))
-
-    def detach(self):
-        self.task.cancel()
-        done = asyncio.get_running_loop().create_future()  # awaitable or not, as the runner likes
-        done.set_result(None)
-        return done
 
 
 def autonomy_off_between(vid, off_s, on_s):

@@ -5,7 +5,6 @@ All on the mock driver (virtual time); the example's square of side 6 m, T = 45 
 
 from __future__ import annotations
 
-import asyncio
 import math
 from pathlib import Path
 from typing import ClassVar
@@ -18,6 +17,7 @@ from hail import clock, registry
 from hail.testing import MockDriver
 from hail_algorithms.stigmergy import Stigmergy
 from stigmergy_expect import assert_legs_follow_the_speeds, assert_none_missing_at_the_end
+from operator_script import Operator
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "stigmergy.yaml"
@@ -46,25 +46,6 @@ class KeptMock(MockDriver):
     def __init__(self, spec, context=None):
         super().__init__(spec, context)
         KeptMock.instances.append(self)
-
-
-class Operator:
-    """A console-shaped operator: runs ``script(swarm)`` from the moment the runner attaches it."""
-
-    stop_requested = False
-
-    def __init__(self, script):
-        self.script = script
-        self.task: asyncio.Task | None = None
-
-    def attach(self, swarm, cfg, stop=None) -> None:
-        self.task = asyncio.get_running_loop().create_task(self.script(swarm))
-
-    def detach(self):
-        self.task.cancel()
-        done = asyncio.get_running_loop().create_future()  # awaitable or not, as the runner likes
-        done.set_result(None)
-        return done
 
 
 def vehicle(swarm, vid):

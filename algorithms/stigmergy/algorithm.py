@@ -6,9 +6,8 @@ import math
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from hail import Algorithm, AlgorithmContext, clock
+from hail import Algorithm, AlgorithmContext, clock, together
 
-from ..tasks import run_programs
 from . import metrics
 from .analysis import predict
 from .datastore import DeliveryLog
@@ -87,7 +86,7 @@ class Stigmergy(Algorithm):
             for agent, speed in zip(ctx.agents, speeds)
         ]
         try:
-            await run_programs([(f"stigmergy-{uid}", user.run(ctx.radio(uid)))
+            await together([(f"stigmergy-{uid}", user.run(ctx.radio(uid)))
                                 for user, (uid, _) in zip(self.users, route)]
                                + [(f"stigmergy-{f.agent.id}", self._ferry(f)) for f in self.ferries])
         finally:
