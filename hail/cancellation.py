@@ -49,8 +49,9 @@ class Canceller:
             if why is None:
                 raise
             raise CommandCancelled(why[1], command, why[0]) from None
-        task = asyncio.current_task()
-        if task in self._why:  # cancelled, but the awaitable swallowed it: forget ours
-            del self._why[task]
-            task.uncancel()
+        if self._why:  # (rarely anything to look at: keep the common path cheap)
+            task = asyncio.current_task()
+            if task in self._why:  # cancelled, but the awaitable swallowed it: forget ours
+                del self._why[task]
+                task.uncancel()
         return result

@@ -57,7 +57,7 @@ class CommandSlot:
     async def run(self, ticket: int, command: str, call: Awaitable[T], motion: bool = True) -> T:
         """Carry out ``call`` when ``ticket``'s turn comes; ``CommandCancelled`` if superseded first."""
         try:
-            while self._running is not None or min(self._waiting) != ticket:
+            while self._running is not None or (len(self._waiting) > 1 and min(self._waiting) != ticket):
                 if motion and ticket < self._latest_motion:
                     raise CommandCancelled("superseded before it was sent", command, Reason.CANCELLED)
                 if self._turn is None:

@@ -272,16 +272,20 @@ class Vehicle:
                                "reason": reason.value if reason else None, "detail": detail, **(args or {})})
 
     def _reject(self, path: str, exc: CommandRejected, args: dict | None = None) -> CommandRejected:
-        self._log_command(path, exc.command, False, exc.reason, exc.detail, args)
+        if not getattr(exc, "_logged", False):  # once, whichever layer sees it first
+            self._log_command(path, exc.command, False, exc.reason, exc.detail, args)
+            exc._logged = True
         return exc
 
-    async def _dispatch(self, path: str, order: Order, ticket: int | None = None) -> None:
-        """Carry out one order in its turn; translate failures at this boundary."""
+    async def _dispatch(self, path: str, order: Order, ticket: int | None = None, guarded: bool = False) -> None:
+        """Carry out one order in its turn; translate failures at this boundary. (``guarded``: the
+        caller turns our cancellations into ``CommandCancelled`` already.)"""
         command = order.command
         if ticket is None:
             ticket = self._slot.take(command, order.motion)
+        turn = self._slot.run(ticket, command, order.call, order.motion)
         try:
-            await self._canceller.guard(command, self._slot.run(ticket, command, order.call, order.motion))
+            await (turn if guarded else self._canceller.guard(command, turn))
         except CommandRejected as exc:
             exc.command = exc.command or command
             raise self._reject(path, exc, order.args) from None
@@ -308,7 +312,10 @@ class Vehicle:
             order = build()
         except CommandRejected as exc:
             raise self._reject("algorithm", exc) from None
-        await self.gate.pending(command, self._dispatch("algorithm", order))
+        try:
+            await self.gate.pending(command, self._dispatch("algorithm", order, guarded=True))
+        except CommandCancelled as exc:
+            raise self._reject("algorithm", exc, order.args) from None
 
     # -- operator path -------------------------------------------------------------
     async def _operator(self, build: Callable[[], Order], takeover: bool = True) -> None:

@@ -1014,3 +1014,26 @@ def test_commands_never_overlap_and_a_closed_gate_always_ends_holding(lag_s, lat
             assert gate_on, f"an algorithm {entry[1]} reached the vehicle with the gate closed: {mock.sequence}"
     assert mock.applied[-1].call.command == "hold", mock.applied
     assert final.mode == "HOLD" and final.velocity.norm() == 0.0
+
+
+async def test_every_cancelled_command_is_in_the_log_once():
+    mock = MockDriver.create("l1", lag_s=1.0)
+    records = []
+    v = Vehicle(mock, bounds=BOUNDS, on_event=lambda kind, rec: records.append(rec) if kind == "command" else None)
+    await fly(v)
+    v.set_autonomy(True)
+    first = asyncio.ensure_future(v.agent.goto((20, 0, 10), 2))  # superseded in flight
+    await clock.sleep(0.2)
+    second = asyncio.ensure_future(v.agent.goto((0, 20, 10), 2))
+    await clock.sleep(0.2)
+    third = asyncio.ensure_future(v.hold())  # the operator: the gate closes, the second is cancelled
+    for task in (first, second):
+        with pytest.raises(CommandCancelled):
+            await task
+    await third
+    cancelled = [r for r in records if r["reason"] == "CANCELLED"]
+    assert [(r["path"], r["command"], r["target"]) for r in cancelled] == [
+        ("algorithm", "goto", [20.0, 0.0, 10.0]), ("algorithm", "goto", [0.0, 20.0, 10.0])]
+    assert v.counts["cancelled"] == 2
+    assert records[-1]["command"] == "hold" and records[-1]["accepted"]
+    await v.close()
