@@ -248,6 +248,8 @@ class Vehicle:
 
     def _hold_in_background(self, why: str, cancel_running: bool = True) -> None:
         if "hold" not in self.driver.capabilities:
+            self._emit("event", {"vehicle": self.id, "event": "hold_failed",
+                                 "detail": f"{why}; driver '{self.driver.name}' cannot hold"})
             return
         # The ticket is taken now, so that a command the caller sends next (a land) comes after it.
         ticket = self._slot.take("hold", cancel_running=cancel_running)
