@@ -3,7 +3,8 @@
 A ``Run`` holds the swarm (one ``Vehicle`` per configured vehicle, its driver
 created but not connected), the algorithm and the context it will see, and the
 run's one event stream that the run log, the terminal reporter, the benchmarks,
-the GUI and the swarm bus follow. ``hail.run`` / ``run_async`` execute one.
+the GUI and the swarm bus follow. ``hail.run`` / ``run_async`` execute one, once: its
+drivers are closed at the end.
 """
 
 from __future__ import annotations
