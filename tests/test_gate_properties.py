@@ -1037,3 +1037,33 @@ async def test_every_cancelled_command_is_in_the_log_once():
     assert v.counts["cancelled"] == 2
     assert records[-1]["command"] == "hold" and records[-1]["accepted"]
     await v.close()
+
+
+def campaign(examples: int, seed: int) -> dict:
+    """The gate against its reference model for ``examples`` random sequences, without pytest: the
+    counts a campaign reports (``escapes``: a step whose outcome, driver calls or Autonomy Mode the
+    model did not predict)."""
+    from hypothesis import Phase
+    from hypothesis import seed as seeded
+
+    counts = {"cases": 0, "steps": 0, "tracebacks": 0, "hangs": 0, "escapes": 0}
+
+    @seeded(seed)
+    @settings(max_examples=examples, deadline=None, database=None, phases=[Phase.generate],
+              suppress_health_check=list(HealthCheck))
+    @given(unsupported=st.just(frozenset()) | st.frozensets(st.sampled_from(["goto", "velocity", "land"]),
+                                                            max_size=2),
+           autonomy_first=st.sampled_from([True, True, True, False]),
+           ops=st.lists(operations, min_size=8, max_size=40))
+    def check(unsupported, autonomy_first, ops):
+        counts["cases"] += 1
+        counts["steps"] += len(ops)
+        try:
+            run_virtual(run_sequence(unsupported, [("auto", True)] + ops if autonomy_first else ops))
+        except AssertionError:
+            counts["escapes"] += 1
+        except Exception:  # noqa: BLE001 - counted, the campaign goes on
+            counts["tracebacks"] += 1
+
+    check()
+    return counts
