@@ -9,20 +9,49 @@ ends with that error only when no vehicle is left patrolling.
 
 from __future__ import annotations
 
-from pydantic import BaseModel, ConfigDict, Field
+import math
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validator
 
 from hail import Algorithm, AlgorithmContext, CommandRejected, HailError, together
+from hail.config import MAX_COORD_M, MAX_WAIT_S, Coord
 
 from .autonomy import gate_closed, wait_for_autonomy
 
 
 class PatrolParams(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
-    waypoints: list[tuple[float, float]] = Field(min_length=2)  # local (x east, y north) metres
-    speed_m_s: float = Field(gt=0)
-    tolerance_m: float = Field(default=0.2, gt=0)
-    leg_timeout_s: float = Field(default=600.0, gt=0)
-    gate_retry_s: float = Field(default=1.0, gt=0)  # a leg refused while Autonomy Mode still reads on: retry after
+    # tolerance_m first: the waypoints are checked against it
+    tolerance_m: float = Field(default=0.2, gt=0, le=MAX_COORD_M)
+    waypoints: list[tuple[Coord, Coord]] = Field(min_length=2)  # local (x east, y north) metres
+    speed_m_s: float = Field(gt=0, allow_inf_nan=False)
+    leg_timeout_s: float = Field(default=600.0, gt=0, le=MAX_WAIT_S)
+    gate_retry_s: float = Field(default=1.0, gt=0, le=MAX_WAIT_S)  # a leg refused while Autonomy Mode still reads on: retry after
+
+    @field_validator("waypoints")
+    @classmethod
+    def _legs(cls, waypoints, info: ValidationInfo):
+        # A leg no longer than twice the tolerance arrives as soon as it is sent: a patrol of such
+        # legs would go round without the clock ever advancing.
+        tolerance_m = info.data.get("tolerance_m", 0.0)
+        n = len(waypoints)
+        for i in range(n):
+            a, b = waypoints[i], waypoints[(i + 1) % n]
+            if math.dist(a, b) <= 2 * tolerance_m:
+                raise ValueError(f"waypoints {i} {a} and {(i + 1) % n} {b} are {math.dist(a, b):g} m apart "
+                                 f"(expected every leg, the last back to the first too, longer than twice "
+                                 f"tolerance_m, {2 * tolerance_m:g} m)")
+        return waypoints
+
+    @field_validator("speed_m_s")
+    @classmethod
+    def _within_the_limit(cls, speed_m_s, info: ValidationInfo):
+        cfg = (info.context or {}).get("config")
+        limit = cfg.world.limits.max_speed_m_s if cfg is not None else math.inf
+        if speed_m_s > limit and not cfg.world.limits.clip:
+            raise ValueError(f"speed {speed_m_s:g} m/s is above world.limits.max_speed_m_s ({limit:g}): every "
+                             "leg would be refused (expected a speed within the limit)")
+        return speed_m_s
 
 
 class Patrol(Algorithm):

@@ -10,12 +10,11 @@ from __future__ import annotations
 import math
 from pathlib import Path
 from types import UnionType
-from typing import Any, Literal, Union, get_args, get_origin
+from typing import Annotated, Any, Literal, Union, get_args, get_origin
 
-import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
-from . import geometry, registry
+from . import configfile, geometry, registry
 from .errors import ConfigError
 from .frames import Frame
 from .types import Geodetic
@@ -27,6 +26,16 @@ class _Model(BaseModel):
 
 Point2 = tuple[float, float]
 Point3 = tuple[float, float, float]
+
+# Upper bounds on values that would make a run absurd (documented in the README).
+MAX_COORD_M = 1e7  # local coordinates: 10,000 km about the origin
+MAX_DURATION_S = 1e7  # about 116 days
+MAX_WAIT_S = 86_400.0  # timeouts, delays and staggers: one day
+MAX_SEED = 2**63 - 1
+
+#: a local coordinate: finite, within MAX_COORD_M of the origin
+Coord = Annotated[float, Field(allow_inf_nan=False, ge=-MAX_COORD_M, le=MAX_COORD_M)]
+Position3 = tuple[Coord, Coord, Coord]
 
 
 class _Broken(ValueError):
@@ -65,6 +74,9 @@ class GeofenceConfig(_Model):
                     raise _Broken(f"vertex {i} ({lat:g}, {lon:g}) is not a latitude and longitude "
                                   "(expected finite degrees, lat in [-90, 90], lon in [-180, 180])")
             return polygon
+        for i, (x, y) in enumerate(polygon):
+            if math.isfinite(x) and math.isfinite(y) and not (abs(x) <= MAX_COORD_M and abs(y) <= MAX_COORD_M):
+                raise _Broken(f"vertex {i} ({x:g}, {y:g}) is farther than {MAX_COORD_M:g} m from the origin")
         problem = geometry.polygon_problem(polygon)
         if problem:
             raise _Broken(problem)
@@ -92,11 +104,11 @@ class ReadinessConfig(_Model):
 
 class CommsConfig(_Model):
     model: Literal["disk", "lognormal"] = "disk"
-    range_m: float = Field(default=1.0, gt=0)
+    range_m: float = Field(default=1.0, gt=0, le=MAX_COORD_M)
     horizontal: bool = True  # range measured in the horizontal plane
-    path_loss_exponent: float = Field(default=3.0, gt=0)  # lognormal only
-    sigma_db: float = Field(default=4.0, ge=0)  # lognormal only
-    association_delay_s: float = Field(default=0.0, ge=0)  # link set-up before each exchange
+    path_loss_exponent: float = Field(default=3.0, gt=0, le=10)  # lognormal only
+    sigma_db: float = Field(default=4.0, ge=0, le=100)  # lognormal only
+    association_delay_s: float = Field(default=0.0, ge=0, le=MAX_WAIT_S)  # link set-up before each exchange
     ground_to_ground: bool = False  # ground nodes hear each other
 
 
@@ -130,14 +142,14 @@ class VehicleConfig(_Model):
     id: str = Field(min_length=1)
     driver: str | None = None
     address: str | None = None
-    start: Point3 | None = None  # local ENU metres (simulated vehicles start here)
+    start: Position3 | None = None  # local ENU metres (simulated vehicles start here)
     options: dict[str, Any] = {}
 
 
 class GroundNodeConfig(_Model):
     model_config = ConfigDict(extra="allow", frozen=True)  # algorithm-specific attributes
     id: str = Field(min_length=1)
-    position: Point3  # local ENU metres
+    position: Position3  # local ENU metres
 
 
 class AlgorithmConfig(_Model):
@@ -146,27 +158,27 @@ class AlgorithmConfig(_Model):
 
 
 class LaunchConfig(_Model):
-    altitude_m: float = Field(default=10.0, gt=0)
-    separation_m: float = Field(default=2.0, ge=0)  # vehicles layered in altitude
-    stagger_s: float = Field(default=2.0, ge=0)  # delay between successive takeoffs
+    altitude_m: float = Field(default=10.0, gt=0, le=MAX_COORD_M)
+    separation_m: float = Field(default=2.0, ge=0, le=MAX_COORD_M)  # vehicles layered in altitude
+    stagger_s: float = Field(default=2.0, ge=0, le=MAX_WAIT_S)  # delay between successive takeoffs
     highest_first: bool = True  # the paper launched the higher vehicle first (downwash)
-    timeout_s: float = Field(default=120.0, gt=0)
-    tolerance_m: float = Field(default=0.3, gt=0)
+    timeout_s: float = Field(default=120.0, gt=0, le=MAX_WAIT_S)
+    tolerance_m: float = Field(default=0.3, gt=0, le=MAX_COORD_M)
 
 
 class LogConfig(_Model):
-    dir: str | None = None
+    dir: str | None = Field(default=None, min_length=1)
     format: Literal["jsonl", "csv"] = "jsonl"
     states: bool = True
 
 
 class RunConfig(_Model):
-    duration_s: float = Field(gt=0)
-    seed: int = 0
+    duration_s: float = Field(gt=0, le=MAX_DURATION_S)
+    seed: int = Field(default=0, ge=0, le=MAX_SEED)
     clock: Literal["auto", "virtual", "real"] = "auto"
     autonomy: Literal["when_ready", "manual"] = "when_ready"
     on_stop: Literal["hold", "land"] = "hold"
-    connect_timeout_s: float = Field(default=15.0, gt=0)
+    connect_timeout_s: float = Field(default=15.0, gt=0, le=MAX_WAIT_S)
     launch: LaunchConfig = LaunchConfig()
     log: LogConfig = LogConfig()
     progress: bool = True
@@ -201,6 +213,35 @@ class Config(_Model):
             seen.add(node.id)
         return self
 
+    @model_validator(mode="after")
+    def _inside_the_fence(self):
+        """Every start inside the fence, every launch layer inside its altitude band."""
+        fence = self.world.geofence
+        if fence is None:
+            return self
+        polygon = fence.polygon
+        if fence.frame == "geodetic":
+            o = self.world.origin
+            frame = Frame(Geodetic(o.lat_deg, o.lon_deg, o.alt_m), o.geoid_separation_m)
+            polygon = [frame.to_enu((lat, lon, o.alt_m))[:2] for lat, lon in polygon]
+        for i, v in enumerate(self.vehicles):
+            if v.start is None:
+                continue
+            x, y, z = v.start
+            if not geometry.contains(polygon, (x, y)):
+                raise _Broken(f"start ({x:g}, {y:g}, {z:g}) is outside world.geofence (expected a start "
+                              "inside the fence)", "vehicles", i, "start")
+            if z > fence.altitude_max_m:
+                raise _Broken(f"start altitude {z:g} m is above world.geofence.altitude_max_m "
+                              f"({fence.altitude_max_m:g})", "vehicles", i, "start")
+        launch = self.run.launch
+        top_m = launch.altitude_m + launch.separation_m * (len(self.vehicles) - 1)
+        if self.run.autonomy == "when_ready" and not fence.altitude_min_m <= launch.altitude_m or not top_m <= fence.altitude_max_m:
+            raise _Broken(f"the launch layers ({launch.altitude_m:g} to {top_m:g} m) leave the fence's altitude "
+                          f"band ({fence.altitude_min_m:g} to {fence.altitude_max_m:g} m)", "run", "launch",
+                          "altitude_m")
+        return self
+
     def driver_of(self, vehicle: VehicleConfig) -> str:
         return vehicle.driver or self.defaults.driver or "sim"
 
@@ -214,7 +255,8 @@ def _loc_path(loc) -> str:
         if isinstance(part, int):
             out += f"[{part}]"
         else:
-            out += ("." if out else "") + str(part)
+            text = str(part)
+            out += ("." if out else "") + (text if len(text) <= 60 else f"{text[:40]}...({len(text)} characters)")
     return out
 
 
@@ -279,6 +321,8 @@ def _one_error(err: dict, path: str, model: Any) -> ConfigError:
         out = ConfigError(full, "missing key", None, _required(model, loc))
     elif isinstance(cause, _Broken):
         out = ConfigError(full, str(cause), err.get("input"))
+    elif err["type"] == "value_error" and isinstance(err.get("input"), dict):  # a rule over a whole mapping
+        out = ConfigError(full, _expected(err), err.get("input"))
     elif err["type"] == "extra_forbidden":
         known = _known_keys(model, loc)
         out = ConfigError(full, "unknown key", err.get("input"), f"one of: {', '.join(known)}" if known
@@ -338,7 +382,7 @@ def parse_config(data: Any, *, check_plugins: bool = True) -> Config:
     if check_plugins:
         defaults, vehicles, algorithm = (cfg.defaults, list(enumerate(cfg.vehicles)), cfg.algorithm) if cfg \
             else _valid_parts(data)
-        errors += _plugin_errors(defaults, vehicles, algorithm)
+        errors += _plugin_errors(defaults, vehicles, algorithm, cfg)
     if cfg is not None and cfg.run.autonomy == "manual" and cfg.run.clock == "virtual":
         errors.append(ConfigError("run.autonomy", "manual autonomy needs an operator in real time", "manual",
                                   "run.clock 'real' or 'auto' with a real-time driver, or autonomy 'when_ready'"))
@@ -362,8 +406,12 @@ def _valid_parts(data: dict):
     return defaults, vehicles, valid(AlgorithmConfig, data.get("algorithm"))
 
 
-def _plugin_errors(defaults, vehicles, algorithm) -> list[ConfigError]:
-    """Driver names, addresses and options of each vehicle; the algorithm's name and parameters."""
+def _plugin_errors(defaults, vehicles, algorithm, cfg: Config | None = None) -> list[ConfigError]:
+    """Driver names, addresses and options of each vehicle; the algorithm's name and parameters.
+
+    The parameters are validated with the context ``{"config": cfg}`` (None when the rest of the
+    configuration is invalid), so that an algorithm can check them against the world (speed limits,
+    radio range, ground nodes)."""
     errors: list[ConfigError] = []
     for i, v in vehicles:
         path = f"vehicles[{i}]"
@@ -398,7 +446,7 @@ def _plugin_errors(defaults, vehicles, algorithm) -> list[ConfigError]:
             params_model = getattr(algo, "Params", None)
             if params_model is not None:
                 try:
-                    params_model.model_validate(algorithm.params)
+                    params_model.model_validate(algorithm.params, context={"config": cfg})
                 except ValidationError as exc:
                     errors += _config_errors(exc, "algorithm.params", params_model)
     return errors
@@ -414,17 +462,7 @@ def _moved(exc: ConfigError, path: str) -> ConfigError:
 
 def load_config(path: str | Path, overrides: dict | None = None, **kw) -> Config:
     """Read and validate a YAML file; ``overrides`` maps dotted keys (``run.seed``) to values."""
-    p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise ConfigError("", f"cannot read {p}: {exc.strerror}") from None
-    try:
-        data = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
-        raise ConfigError("", f"{p} is not valid YAML{where}: {getattr(exc, 'problem', exc)}") from None
+    data = configfile.read(path)
     for key, value in (overrides or {}).items():
         _set_dotted(data, key, value)
     return parse_config(data, **kw)

@@ -2,7 +2,8 @@
 
 Groups: ``hail.drivers`` and ``hail.algorithms``. A name may also be a
 ``package.module:Attribute`` path, so a third party's class works without
-packaging. ``register`` adds one in-process (tests, notebooks).
+packaging; it must name a subclass of ``Driver`` (drivers) or ``Algorithm``
+(algorithms). ``register`` adds one in-process (tests, notebooks).
 """
 
 from __future__ import annotations
@@ -37,9 +38,30 @@ def names(group: str) -> list[str]:
 
 def _import_path(path: str) -> Any:
     module, _, attr = path.partition(":")
+    if not module or not attr:
+        raise ImportError("expected package.module:Attribute")
     obj = importlib.import_module(module)
     for part in attr.split("."):
         obj = getattr(obj, part)
+    return obj
+
+
+def _base_class(group: str):
+    """The class a plugin of ``group`` must derive from (None: any callable)."""
+    if group == DRIVERS:
+        from .driver import Driver
+        return Driver
+    if group == ALGORITHMS:
+        from .algorithm import Algorithm
+        return Algorithm
+    return None
+
+
+def _checked(group: str, name: str, obj: Any, path: str) -> Any:
+    base = _base_class(group)
+    if base is not None and not (isinstance(obj, type) and issubclass(obj, base)):
+        raise PluginNotFound(path, f"'{name}' is not {'a driver' if group == DRIVERS else 'an algorithm'} class (it is {obj!r:.60})",
+                             name, f"a subclass of hail.{base.__name__}")
     return obj
 
 
@@ -53,8 +75,9 @@ def load(group: str, name: str, path: str = "") -> Any:
     elif ":" in name:
         try:
             obj = _import_path(name)
-        except (ImportError, AttributeError) as exc:
-            raise PluginNotFound(path, f"cannot import '{name}': {exc}", name) from exc
+        except Exception as exc:  # importing runs the module's code: any failure is a bad name
+            raise PluginNotFound(path, f"cannot import '{name}': {type(exc).__name__}: {exc!s:.100}", name) from None
+        obj = _checked(group, name, obj, path)
     else:
         eps = _entry_points(group)
         if name not in eps:

@@ -492,3 +492,125 @@ def test_ground_nodes_keep_algorithm_specific_attributes(base):
     assert g.id == "g1" and g.position == (10.0, 20.0, 0.0) and g.rate_pkt_s == 4
     base["ground_nodes"] = [{"id": "g1"}]
     assert error_of(base).path == "ground_nodes[0].position"
+
+
+# -- hostile files: bounded work, one error each ------------------------------------------
+
+ALIAS_BOMB = "a: &a [x, x, x, x, x, x, x, x, x]\n" + "".join(
+    f"{c}: &{c} [{', '.join([f'*{p}'] * 9)}]\n" for p, c in zip("abcdefgh", "bcdefghi"))
+
+
+@pytest.mark.parametrize("content, fragment", [
+    (b"run: {duration_s: 5}\nname: \xff\xfe\n", "is not UTF-8 text (byte 27 is 0xff)"),
+    (b"a: " + b"[" * 5000 + b"]" * 5000, "nested deeper than 64 levels"),
+    (b"run: {seed: " + b"9" * 5000 + b"}\n", "an integer of 5000 digits"),
+    (ALIAS_BOMB.encode(), "expands to more than 100,000 values"),
+    (b"run: {duration_s: 5}\nworld: {}\nrun: {seed: 1}\n", "line 3, column 1: duplicate key 'run' (first at line 1)"),
+    (b"run:\n  seed: 1\n  seed: 2\n", "line 3, column 3: duplicate key 'seed' (first at line 2)"),
+    (b"x" * 1_000_001, "is larger than 1,000,000 bytes"),
+])
+def test_a_hostile_file_is_one_short_error(tmp_path, content, fragment):
+    f = tmp_path / "c.yaml"
+    f.write_bytes(content)
+    with pytest.raises(ConfigError) as info:
+        load_config(f)
+    assert fragment in str(info.value) and len(str(info.value)) < 300
+    assert len(errors_of(info.value)) == 1
+
+
+def test_a_device_is_read_only_up_to_the_bound():
+    with pytest.raises(ConfigError, match="larger than 1,000,000 bytes"):
+        load_config("/dev/zero")
+
+
+def test_merge_keys_and_small_aliases_still_work(tmp_path):
+    f = tmp_path / "c.yaml"
+    text = EXAMPLE.read_text().replace("defaults:\n  driver: sim", "defaults: &d\n  driver: sim")
+    f.write_text(text + "\nx_extra: {<<: *d}\n")
+    err = pytest.raises(ConfigError, load_config, f).value
+    assert [e.path for e in errors_of(err)] == ["x_extra"]  # the alias expanded; only the unknown key is wrong
+
+
+# -- values that would validate and then fail, hang or run nonsense --------------------------
+
+
+@pytest.mark.parametrize("mutate, path, fragment", [
+    (lambda d: d["vehicles"][1].update(start=[100, 0, 0]), "vehicles[1].start", "outside world.geofence"),
+    (lambda d: d["vehicles"][0].update(start=[0, 0, 31]), "vehicles[0].start", "above world.geofence"),
+    (lambda d: d["vehicles"][0].update(start=[math.nan, 0, 0]), "vehicles[0].start[0]", "finite"),
+    (lambda d: d["vehicles"][0].update(start=[0, math.inf, 0]), "vehicles[0].start[1]", "finite"),
+    (lambda d: d.update(ground_nodes=[{"id": "u", "position": [0, 0, math.nan]}]), "ground_nodes[0].position[2]",
+     "finite"),
+    (lambda d: d["run"]["launch"].update(altitude_m=29.0), "run.launch.altitude_m", "altitude band"),
+    (lambda d: d["run"]["launch"].update(altitude_m=40.0), "run.launch.altitude_m", "altitude band"),
+    (lambda d: d["run"].update(duration_s=math.inf), "run.duration_s", "less than or equal to 10000000"),
+    (lambda d: d["run"]["launch"].update(stagger_s=1e300), "run.launch.stagger_s", "less than or equal to 86400"),
+    (lambda d: d["run"].update(seed=-1), "run.seed", "greater than or equal to 0"),
+    (lambda d: d["run"].update(seed=2**64), "run.seed", "less than or equal to"),
+    (lambda d: d["run"].update(log={"dir": ""}), "run.log.dir", "at least 1 character"),
+    (lambda d: d["world"]["geofence"].update(polygon=[[0, 0], [1e200, 0], [0, 1e200]]), "world.geofence.polygon",
+     "farther than 1e+07 m"),
+    (lambda d: d["world"]["comms"].update(association_delay_s=1e300) if "comms" in d["world"]
+     else d["world"].update(comms={"association_delay_s": 1e300}), "world.comms.association_delay_s",
+     "less than or equal"),
+])
+def test_a_value_that_would_fail_the_run_is_refused(base, mutate, path, fragment):
+    mutate(base)
+    errors = errors_of(error_of(base))
+    assert [e.path for e in errors] == [path] and fragment in str(errors[0]), [str(e) for e in errors]
+
+
+def test_the_example_starts_and_launches_inside_its_fence(base):
+    parse_config(base)  # the rules above do not refuse a good configuration
+
+
+def test_the_patrol_speed_must_respect_the_world_limit(base):
+    base["algorithm"]["params"]["speed_m_s"] = 6.0  # world.limits.max_speed_m_s: 5
+    errors = errors_of(error_of(base))
+    assert [e.path for e in errors] == ["algorithm.params.speed_m_s"] and "max_speed_m_s" in str(errors[0])
+
+
+@pytest.mark.parametrize("params, path", [
+    ({"waypoints": [[0, 0], [0, 0]]}, "algorithm.params.waypoints"),
+    ({"waypoints": [[0, 0], [0, 0], [1, 1], [1, 1]]}, "algorithm.params.waypoints"),
+    ({"waypoints": [[0, 0], [math.nan, 0]]}, "algorithm.params.waypoints[1][0]"),
+    ({"tolerance_m": math.inf}, "algorithm.params.tolerance_m"),
+    ({"tolerance_m": math.nan}, "algorithm.params.tolerance_m"),
+    ({"speed_m_s": math.inf}, "algorithm.params.speed_m_s"),
+    ({"leg_timeout_s": math.inf}, "algorithm.params.leg_timeout_s"),
+    ({"gate_retry_s": 1e300}, "algorithm.params.gate_retry_s"),
+])
+def test_patrol_parameters_that_would_livelock_are_refused(base, params, path):
+    base["algorithm"]["params"].update(params)
+    errors = errors_of(error_of(base))
+    assert [e.path for e in errors] == [path], [str(e) for e in errors]
+
+
+STIGMERGY = ROOT / "examples" / "stigmergy.yaml"
+
+
+@pytest.mark.parametrize("mutate, fragment", [
+    (lambda d: d["world"]["comms"].update(range_m=3.0), "world.comms.range_m (3) must be below half"),
+    (lambda d: d["algorithm"]["params"].update(arrival_tolerance_m=4.0), "arrival_tolerance_m (4) must be below"),
+    (lambda d: d["algorithm"]["params"].update(s_max=0.6), "s_max (0.6) is above world.limits.max_speed_m_s"),
+    (lambda d: d["ground_nodes"][1].update(position=[0, 0, 0]), "simple polygon"),
+    (lambda d: d["algorithm"]["params"].update(initial_speeds=[0.2]), "initial_speeds has 1 entries for 2"),
+    (lambda d: d["algorithm"]["params"].update(initial_speeds=[0.2, 9]), "initial_speeds must lie in"),
+])
+def test_stigmergy_parameters_that_could_not_run_are_refused(mutate, fragment):
+    data = yaml.safe_load(STIGMERGY.read_text())
+    parse_config(data)
+    mutate(data)
+    errors = errors_of(error_of(data))
+    assert [e.path for e in errors] == ["algorithm.params"] and fragment in str(errors[0]), [str(e) for e in errors]
+    assert "bad value" not in str(errors[0])
+
+
+@pytest.mark.parametrize("key, value", [("s_min", math.inf), ("s_max", math.nan), ("decay_s", math.inf),
+                                        ("packet_period_s", 1e-9), ("leg_timeout_s", math.inf),
+                                        ("exchange_retry_s", 1e300)])
+def test_stigmergy_parameters_must_be_finite_and_bounded(key, value):
+    data = yaml.safe_load(STIGMERGY.read_text())
+    data["algorithm"]["params"][key] = value
+    paths = [e.path for e in errors_of(error_of(data))]
+    assert f"algorithm.params.{key}" in paths, paths

@@ -76,7 +76,20 @@ def test_module_class_paths():
     assert registry.load_driver("hail_drivers.sim:SimDriver") is SimDriver
     assert registry.load_driver("hail_drivers.sim.driver:SimDriver") is Same is SimDriver
     assert registry.load_driver("hail.testing.mock:MockDriver") is MockDriver
-    assert registry.load(registry.DRIVERS, "hail_drivers.sim:SimDriver.Options") is SimDriver.Options  # dotted attribute
+    # a dotted attribute (experiments are any callable, so any object loads)
+    assert registry.load(registry.EXPERIMENTS, "hail_drivers.sim:SimDriver.Options") is SimDriver.Options
+
+
+@pytest.mark.parametrize("group, name", [
+    (registry.DRIVERS, ":"), (registry.DRIVERS, "builtins:print"), (registry.DRIVERS, "json:JSONDecoder"),
+    (registry.DRIVERS, "hail_drivers.sim:SimDriver.Options"), (registry.ALGORITHMS, "os:getcwd"),
+    (registry.ALGORITHMS, "hail.testing.mock:MockDriver"), (registry.DRIVERS, "os:"), (registry.DRIVERS, ":x"),
+    (registry.DRIVERS, "a..b:C"),
+])
+def test_a_path_must_name_a_driver_or_algorithm_class(group, name):
+    with pytest.raises(PluginNotFound) as info:
+        registry.load(group, name, "where")
+    assert info.value.path == "where" and name in str(info.value)
 
 
 @pytest.mark.parametrize("name, fragment", [

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import math
 
-from pydantic import BaseModel, ConfigDict, Field, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, model_validator
 
-from hail import Algorithm, AlgorithmContext, clock, together
+from hail import Algorithm, AlgorithmContext, clock, geometry, together
+from hail.config import MAX_DURATION_S, MAX_WAIT_S
 
 from . import metrics
 from .analysis import predict
@@ -16,24 +17,56 @@ from .nodes import Ferry, UserNode
 
 class StigmergyParams(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
-    s_min: float = Field(gt=0)  # m/s (units per step in the paper's simulation)
-    s_max: float = Field(gt=0)
-    decay_s: float = Field(gt=0)  # T: pheromone decays from 1 to 0 in this time
-    packet_period_s: float = Field(default=1.0, gt=0)  # every user generates a packet this often
+    s_min: float = Field(gt=0, allow_inf_nan=False)  # m/s (units per step in the paper's simulation)
+    s_max: float = Field(gt=0, allow_inf_nan=False)
+    decay_s: float = Field(gt=0, le=MAX_DURATION_S)  # T: pheromone decays from 1 to 0 in this time
+    # every user generates a packet this often (at most 1000 a second: the logs hold them all)
+    packet_period_s: float = Field(default=1.0, ge=1e-3, le=MAX_DURATION_S)
     initial_speeds: list[float] | None = None  # per ferry; None: uniform in [s_min, s_max]
     tail_fraction: float = Field(default=0.1, gt=0, le=1)  # "final" values over this end of the run
-    convergence_tolerance_s: float = Field(default=1.0, gt=0)  # service-time rule (1 s in the flights)
-    speed_tolerance: float | None = None  # speed-convergence band (default 2% of s_max - s_min)
-    arrival_tolerance_m: float | None = None  # default: the radio range
-    leg_timeout_s: float = Field(default=3600.0, gt=0)
-    exchange_timeout_s: float = Field(default=30.0, gt=0)
-    exchange_retry_s: float = Field(default=1.0, gt=0)  # a lost visit is retried (after the association delay)
-    gate_retry_s: float = Field(default=1.0, gt=0)  # a leg refused while Autonomy Mode still reads on: retry after
+    convergence_tolerance_s: float = Field(default=1.0, gt=0, le=MAX_DURATION_S)  # service-time rule (1 s in the flights)
+    speed_tolerance: float | None = Field(default=None, ge=0, allow_inf_nan=False)  # speed-convergence band (default 2% of s_max - s_min)
+    arrival_tolerance_m: float | None = Field(default=None, gt=0, allow_inf_nan=False)  # default: the radio range
+    leg_timeout_s: float = Field(default=3600.0, gt=0, le=MAX_WAIT_S)
+    exchange_timeout_s: float = Field(default=30.0, gt=0, le=MAX_WAIT_S)
+    exchange_retry_s: float = Field(default=1.0, gt=0, le=MAX_WAIT_S)  # a lost visit is retried (after the association delay)
+    gate_retry_s: float = Field(default=1.0, gt=0, le=MAX_WAIT_S)  # a leg refused while Autonomy Mode still reads on: retry after
 
     @model_validator(mode="after")
     def _order(self):
         if self.s_min > self.s_max:
             raise ValueError("s_min must not exceed s_max")
+        if self.initial_speeds is not None and not all(self.s_min <= s <= self.s_max for s in self.initial_speeds):
+            raise ValueError(f"initial_speeds must lie in [s_min, s_max] ({self.s_min:g} to {self.s_max:g})")
+        return self
+
+    @model_validator(mode="after")
+    def _fits_the_world(self, info: ValidationInfo):
+        """What the run would refuse or never finish on: checked against the configuration."""
+        cfg = (info.context or {}).get("config")
+        if cfg is None:
+            return self
+        limits = cfg.world.limits
+        if self.s_max > limits.max_speed_m_s and not limits.clip:
+            raise ValueError(f"s_max ({self.s_max:g}) is above world.limits.max_speed_m_s ({limits.max_speed_m_s:g})")
+        users = [tuple(node.position[:2]) for node in cfg.ground_nodes]
+        if len(users) < 2:
+            return self  # the run says what is missing
+        problem = geometry.polygon_problem(users) if len(users) >= 3 else None
+        if problem:
+            raise ValueError(f"the ground_nodes, in order, must form a simple polygon: it {problem}")
+        if self.initial_speeds is not None and len(self.initial_speeds) != len(cfg.vehicles):
+            raise ValueError(f"initial_speeds has {len(self.initial_speeds)} entries for {len(cfg.vehicles)} vehicles")
+        # A radio that reaches two users at once, or an arrival tolerance that spans a whole edge,
+        # would let a ferry visit users without moving: the run would never advance its clock.
+        shortest_m = min(math.dist(users[i], users[(i + 1) % len(users)]) for i in range(len(users)))
+        range_m = cfg.world.comms.range_m
+        if not range_m < shortest_m / 2:
+            raise ValueError(f"world.comms.range_m ({range_m:g}) must be below half the shortest distance between "
+                             f"successive ground_nodes ({shortest_m:g} m)")
+        if self.arrival_tolerance_m is not None and not self.arrival_tolerance_m < shortest_m / 2:
+            raise ValueError(f"arrival_tolerance_m ({self.arrival_tolerance_m:g}) must be below half the shortest "
+                             f"distance between successive ground_nodes ({shortest_m:g} m)")
         return self
 
 
