@@ -16,6 +16,7 @@ from pathlib import Path
 from . import registry
 from .config import errors_of, load_config
 from .errors import ConfigError, HailError
+from .runlog import new_run_folder
 
 
 def _fail(message: str, code: int) -> int:
@@ -23,10 +24,22 @@ def _fail(message: str, code: int) -> int:
     return code
 
 
+MAX_ERROR_LINES = 50  # a configuration with more errors gets a count of the rest
+MAX_LINE_CHARS = 400  # values in errors are cut already; this bounds keys and rules too
+
+
+def _one_line(text: str) -> str:
+    text = " ".join(text.split())  # a key or value may hold newlines
+    return text if len(text) <= MAX_LINE_CHARS else f"{text[:MAX_LINE_CHARS - 30]}... ({len(text)} characters)"
+
+
 def _fail_config(exc: ConfigError) -> int:
     """Every error of a configuration, one line each (key path, bad value, what was expected)."""
-    for err in errors_of(exc):
-        _fail(str(err), 2)
+    errors = errors_of(exc)
+    for err in errors[:MAX_ERROR_LINES]:
+        _fail(_one_line(str(err)), 2)
+    if len(errors) > MAX_ERROR_LINES:
+        _fail(f"... and {len(errors) - MAX_ERROR_LINES} more errors", 2)
     return 2
 
 
@@ -93,9 +106,14 @@ def cmd_run(args) -> int:
         cfg = cfg.model_copy(update={"run": cfg.run.model_copy(
             update={"log": cfg.run.log.model_copy(update={"format": args.log_format})})})
     log_dir = args.log_dir
+    if log_dir == "":
+        raise ConfigError("--log-dir", "is empty", "", "a folder (or --no-log for no log)")
     if log_dir is None and not args.no_log:
-        stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
-        log_dir = cfg.run.log.dir or str(Path("runs") / f"{Path(args.config).stem}-{stamp}")
+        if cfg.run.log.dir:
+            log_dir = cfg.run.log.dir
+        else:  # a folder of its own, even for runs of one config started in the same second
+            stamp = datetime.now().strftime("%Y%m%d-%H%M%S")
+            log_dir = str(new_run_folder(Path("runs") / f"{Path(args.config).stem}-{stamp}"))
     if args.no_log:
         cfg = cfg.model_copy(update={"run": cfg.run.model_copy(update={"log": cfg.run.log.model_copy(
             update={"dir": None})})})

@@ -3,6 +3,11 @@
 One file per kind in the chosen folder (``states.jsonl``, ``commands.csv``...).
 Writes are buffered; ``close()`` (always reached by the runner, Ctrl-C included)
 flushes everything.
+
+The folder is created and every file opened when the log is made, so a folder that
+cannot be written is a ``ConfigError`` before any vehicle is touched. A write that
+fails later (a full disk) never raises into the run: that file stops, the others go
+on, and ``error`` says what was lost.
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ from pathlib import Path
 from typing import IO, Any
 
 from . import clock
+from .errors import ConfigError
 from .types import State
 
 _COLUMNS = {
@@ -45,18 +51,51 @@ def _json_default(o: Any):
     return str(o)
 
 
+def _unwritable(folder: Path, exc: OSError) -> ConfigError:
+    return ConfigError("run.log.dir", f"cannot write the run log in {str(folder)[:200]}: {exc.strerror or exc}",
+                       str(folder), "a folder that can be created and written, or --no-log")
+
+
+def new_run_folder(base: str | Path) -> Path:
+    """Create and return ``base``, or ``base-2``, ``base-3``... if taken: each run its own folder,
+    even for runs started in the same second (creation is atomic, so two runs never share one)."""
+    base = Path(base)
+    for n in range(1, 10_000):
+        folder = base if n == 1 else base.with_name(f"{base.name}-{n}")
+        try:
+            folder.mkdir(parents=True)
+            return folder
+        except FileExistsError:
+            continue
+        except OSError as exc:
+            raise _unwritable(folder, exc) from None
+    raise ConfigError("run.log.dir", f"no free run folder next to {base}")
+
+
 class RunLog:
     def __init__(self, folder: str | Path, fmt: str = "jsonl", states: bool = True):
         if fmt not in ("jsonl", "csv"):
             raise ValueError(f"log format must be jsonl or csv, not {fmt!r}")
+        if str(folder) == "":
+            raise ConfigError("run.log.dir", "is empty", "", "a folder, or no log")
         self.folder = Path(folder)
-        self.folder.mkdir(parents=True, exist_ok=True)
         self.fmt = fmt
         self.log_states = states
         self._files: dict[str, IO[str]] = {}
         self._writers: dict[str, Any] = {}
         self.counts = {k: 0 for k in _COLUMNS}
         self._closed = False
+        self._failed: set[str] = set()  # files whose writes failed: no more writes to them
+        #: the first write failure (None: the log is complete)
+        self.error: str | None = None
+        try:
+            self.folder.mkdir(parents=True, exist_ok=True)
+            for name in _COLUMNS:  # open them all now: an unwritable folder is found before the run
+                if name != "states" or self.log_states:
+                    self._out(name)
+        except OSError as exc:
+            self._close_files()
+            raise _unwritable(self.folder, exc) from None
 
     def _out(self, name: str):
         if name not in self._files:
@@ -68,10 +107,31 @@ class RunLog:
                 self._writers[name] = w
         return self._files[name]
 
+    def _lost(self, name: str, exc: OSError) -> None:
+        """A file that failed: record why, close it quietly, write no more to it."""
+        self._failed.add(name)
+        if self.error is None:
+            self.error = f"writing {self.folder / f'{name}.{self.fmt}'} failed: {exc.strerror or exc}"
+        f = self._files.pop(name, None)
+        self._writers.pop(name, None)
+        if f is not None:
+            try:
+                f.close()
+            except OSError:
+                pass  # closing is still done (the descriptor is released); the error is recorded
+
     def write(self, kind: str, record: dict) -> None:
         if self._closed:
             return  # a late record must not reopen (and truncate) a finished file
         name = _KIND_FILE[kind]
+        if name in self._failed:
+            return
+        try:
+            self._write(name, record)
+        except OSError as exc:  # a full disk: never let it reach the run (and the vehicles' safety)
+            self._lost(name, exc)
+
+    def _write(self, name: str, record: dict) -> None:
         if name == "states":
             if not self.log_states:
                 return
@@ -93,17 +153,25 @@ class RunLog:
             f.write(json.dumps(row, default=_json_default) + "\n")
 
     def flush(self) -> None:
-        for f in self._files.values():
-            f.flush()
+        for name, f in list(self._files.items()):
+            try:
+                f.flush()
+            except OSError as exc:
+                self._lost(name, exc)
 
     def close(self) -> None:
         if self._closed:
             return  # reopening would truncate the files
         self._closed = True
-        for name in _COLUMNS:  # every kind gets its file, even with no records (a CSV keeps its header)
-            if name != "states" or self.log_states:
-                self._out(name)
-        for f in self._files.values():
-            f.close()
+        self._close_files()
+
+    def _close_files(self) -> None:
+        for name, f in list(self._files.items()):  # each one closed, whatever another's failure
+            try:
+                f.close()
+            except OSError as exc:
+                self._failed.add(name)
+                if self.error is None:
+                    self.error = f"writing {self.folder / f'{name}.{self.fmt}'} failed: {exc.strerror or exc}"
         self._files.clear()
         self._writers.clear()

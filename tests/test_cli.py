@@ -312,3 +312,72 @@ def test_signal_stops_a_real_time_run_cleanly(tmp_path, example, sig):
     assert set(last) == {"ferry1", "ferry2", "ferry3"}
     assert all(c["command"] == "hold" and c["accepted"] for c in last.values()), last
     assert max(c["t"] for c in last.values()) < 60  # stopped long before the configured 120 s
+
+
+# -- hostile input: exit 2 with one short line per error, before anything flies -------------
+
+
+@pytest.mark.parametrize("args, fragment", [
+    (["--log-dir", ""], "--log-dir: is empty"),
+    (["--log-dir", "{file}/log"], "run.log.dir: cannot write the run log"),
+    (["--log-dir", "{file}"], "run.log.dir: cannot write the run log"),
+    (["--log-dir", "/proc/hail-log"], "run.log.dir: cannot write the run log"),
+    (["--seed", "-1"], "run.seed: bad value -1"),
+    (["--duration", "inf"], "run.duration_s: bad value inf"),
+    (["--duration", "nan"], "run.duration_s: bad value nan"),
+])
+def test_run_refuses_bad_flags_with_exit_2(tmp_path, args, fragment):
+    (tmp_path / "f").write_text("x")
+    args = [a.format(file=tmp_path / "f") for a in args]
+    line = assert_one_line_error(hail_in_process("run", EXAMPLE, "--duration", "5", *args, cwd=tmp_path))
+    assert fragment in line
+
+
+@pytest.mark.parametrize("name", [":", "builtins:print", "json:JSONDecoder", "os:getcwd"])
+def test_a_plugin_path_that_is_no_plugin_is_exit_2_from_validate_and_run(tmp_path, example, name):
+    example["algorithm"]["name"] = name
+    bad = write_yaml(tmp_path / "bad.yaml", example)
+    for command in ("validate", "run"):
+        assert "algorithm.name" in assert_one_line_error(hail_in_process(command, bad, cwd=tmp_path))
+    example["algorithm"]["name"] = "patrol"
+    example["defaults"]["driver"] = name
+    assert "defaults.driver" in assert_one_line_error(
+        hail_in_process("validate", write_yaml(tmp_path / "bad.yaml", example), cwd=tmp_path))
+
+
+def test_a_huge_key_is_cut_in_the_error_line(tmp_path, example):
+    example["world"]["x" * 100_000] = 1
+    line = assert_one_line_error(hail_in_process("validate", write_yaml(tmp_path / "bad.yaml", example),
+                                                 cwd=tmp_path))
+    assert len(line) <= 420 and "unknown key" in line
+
+
+def test_many_errors_are_counted_past_fifty_lines(tmp_path, example):
+    example["vehicles"] = [{"id": f"v{i}", "start": [0, 0, 0], "speed": 1} for i in range(80)]
+    proc = hail_in_process("validate", write_yaml(tmp_path / "bad.yaml", example), cwd=tmp_path)
+    lines = proc.stderr.strip().splitlines()
+    assert proc.returncode == 2 and len(lines) == 51 and lines[-1] == "hail: error: ... and 30 more errors"
+
+
+def test_an_alias_bomb_is_one_short_line(tmp_path):
+    from test_config import ALIAS_BOMB
+
+    bomb = tmp_path / "bomb.yaml"
+    bomb.write_text(ALIAS_BOMB)
+    line = assert_one_line_error(hail("validate", bomb, cwd=tmp_path))
+    assert "expands to more than 100,000 values" in line and len(line) < 300
+
+
+def test_runs_of_one_config_in_the_same_second_get_their_own_folders(tmp_path, monkeypatch):
+    import hail.cli as cli
+
+    class Frozen(cli.datetime):
+        @classmethod
+        def now(cls, tz=None):
+            return cli.datetime(2026, 1, 1, 0, 0, 0)
+
+    monkeypatch.setattr(cli, "datetime", Frozen)
+    for _ in range(2):
+        assert hail_in_process("run", EXAMPLE, "--duration", "5", "-q", cwd=tmp_path).returncode == 0
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == ["patrol-20260101-000000",
+                                                                     "patrol-20260101-000000-2"]

@@ -355,7 +355,12 @@ def test_on_stop_land_on_the_mock_driver(tmp_path):
 
 def test_launch_that_cannot_finish_is_an_error(tmp_path):
     # The fence's ceiling is below the first vehicle's launch layer: its takeoff is refused.
-    cfg = hail.load_config(EXAMPLE, {"world.geofence.altitude_max_m": 13.0})
+    # (Validation refuses such a fence; the runner must still cope with a launch that fails.)
+    with pytest.raises(hail.ConfigError, match="run.launch.altitude_m"):
+        hail.load_config(EXAMPLE, {"world.geofence.altitude_max_m": 13.0})
+    cfg = hail.load_config(EXAMPLE)
+    world = cfg.world.model_copy(update={"geofence": cfg.world.geofence.model_copy(update={"altitude_max_m": 13.0})})
+    cfg = cfg.model_copy(update={"world": world})
     result = hail.run(cfg, log_dir=tmp_path)
     assert result.stopped_by == "error" and "OUT_OF_BOUNDS" in result.error
     assert result.algorithm["total_arrivals"] == 0  # the algorithm never started
@@ -435,3 +440,80 @@ def test_run_log_rejects_unknown_formats(tmp_path):
 
     with pytest.raises(ValueError, match="jsonl or csv"):
         RunLog(tmp_path, "parquet")
+
+
+@pytest.mark.parametrize("where", ["under_a_file", "a_file", "/proc/hail-log", "/sys/hail-log"])
+def test_run_log_refuses_a_folder_it_cannot_write(tmp_path, where):
+    from hail.runlog import RunLog
+
+    (tmp_path / "f").write_text("x")
+    folder = {"under_a_file": tmp_path / "f" / "log", "a_file": tmp_path / "f"}.get(where, where)
+    with pytest.raises(hail.ConfigError) as info:
+        RunLog(folder, "jsonl")
+    assert info.value.path == "run.log.dir" and "cannot write the run log" in str(info.value)
+
+
+def test_a_run_with_an_unwritable_log_folder_is_refused_before_flying(tmp_path):
+    (tmp_path / "f").write_text("x")
+    cfg = hail.load_config(EXAMPLE, {"run.duration_s": 5})
+    with pytest.raises(hail.ConfigError, match="run.log.dir"):
+        hail.run(cfg, log_dir=tmp_path / "f" / "log")
+
+
+@pytest.mark.parametrize("fmt", ["jsonl", "csv"])
+async def test_a_full_disk_stops_that_file_only_and_is_reported(tmp_path, fmt):
+    from hail.runlog import RunLog
+
+    log = RunLog(tmp_path, fmt)
+    log._files["variables"].close()
+    log._files["variables"] = open("/dev/full", "w")  # every flush fails: ENOSPC
+    if fmt == "csv":
+        import csv as _csv
+        log._writers["variables"] = _csv.DictWriter(log._files["variables"], fieldnames=_COLUMNS["variables"])
+    for i in range(20_000):  # past any buffer
+        log.write("variable", {"vehicle": "a", "name": "x", "value": i, "t": 0.0})
+        log.write("event", {"vehicle": "a", "event": "e", "detail": str(i), "t": 0.0})
+    log.close()
+    assert log.error is not None and "variables" in log.error and "No space left" in log.error
+    events = (tmp_path / f"events.{fmt}").read_text().splitlines()
+    assert len(events) == 20_000 + (fmt == "csv")  # the other files are complete
+    assert events[-1].endswith("19999") or '"19999"' in events[-1]
+
+
+async def test_a_full_disk_at_close_still_closes_every_other_file(tmp_path):
+    from hail.runlog import RunLog
+
+    log = RunLog(tmp_path, "jsonl")
+    log._files["commands"].close()
+    log._files["commands"] = open("/dev/full", "w")
+    log.write("command", {"vehicle": "a", "command": "goto", "accepted": True, "t": 0.0})
+    log.write("event", {"vehicle": "a", "event": "e", "detail": "", "t": 0.0})
+    log.close()  # the buffered command fails to flush here: recorded, not raised
+    assert "commands" in log.error
+    assert [e["event"] for e in read_jsonl(tmp_path / "events.jsonl")] == ["e"]
+
+
+def test_a_run_survives_its_log_failing(tmp_path, monkeypatch):
+    from hail import runlog
+
+    opened = runlog.RunLog._out
+
+    def states_to_a_full_disk(self, name):
+        if name == "states" and name not in self._files:
+            self._files[name] = open("/dev/full", "w")
+        return opened(self, name)
+
+    monkeypatch.setattr(runlog.RunLog, "_out", states_to_a_full_disk)
+    result = hail.run(hail.load_config(EXAMPLE, {"run.duration_s": 120}), log_dir=tmp_path)
+    assert result.stopped_by == "duration" and result.run_time_s == pytest.approx(120)
+    assert all(v["accepted"] > 0 for v in result.vehicles.values())
+    assert read_jsonl(tmp_path / "commands.jsonl")  # the other kinds were written in full
+
+
+def test_each_run_gets_its_own_folder(tmp_path):
+    from hail.runlog import new_run_folder
+
+    folders = [new_run_folder(tmp_path / "runs" / "patrol-20260101-000000") for _ in range(3)]
+    assert [f.name for f in folders] == ["patrol-20260101-000000", "patrol-20260101-000000-2",
+                                         "patrol-20260101-000000-3"]
+    assert all(f.is_dir() for f in folders)
