@@ -241,6 +241,17 @@ STAR = ";".join(f"{math.cos(2 * math.pi * k / 5):.6f},{math.sin(2 * math.pi * k 
     (["--preset", "table1-n2", "--side", "3", "--polygon", "0,0;1,0;0,1"], "not allowed"),
     (["--preset", "table1-n2", "--near-m", "5"], "--start near_user"),
     (["--preset", "table1-n2", "--frobnicate"], "unrecognized"),
+    # work bounded: each of these overflowed, ran out of memory or never finished
+    (["--preset", "table1-n2", "--polygon=0,0;1e200,0;0,1e200"], "farther than 1e+06 from the origin"),
+    (["--preset", "table1-n2", "--ferries", str(10**18)], "--ferries: 1000000000000000000 must be <= 100"),
+    (["--preset", "table1-n2", "--ferries", "1000000"], "must be <= 100"),
+    (["--preset", "table1-n2", "--polygon=0,0;1e-12,0;0,1e-12"], "has an edge of 1e-12"),
+    (["--preset", "table1-n2", "--side", "1e-300"], "--side: 1e-300 must be >= 0.001"),
+    (["--preset", "table1-n2", "--contact-range", "1e9"], "--contact-range: 1e9 must be <= 1e+06"),
+    (["--preset", "table1-n2", "--contact-range", "3"], "--contact-range (3) must be below half the shortest edge"),
+    (["--preset", "table1-n2", "--duration", "1e7", "--ferries", "100"], "user visits"),
+    (["--preset", "table1-n2", "--runs", "1" + "0" * 5000], "is not an integer"),
+    (["--preset", "table1-n2", "--seed", str(2**64)], "--seed"),
 ])
 def test_bad_options_exit_2_with_one_line(capsys, argv, says):
     code, out, err = run_main(capsys, *argv)

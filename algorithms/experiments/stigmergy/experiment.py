@@ -4,6 +4,8 @@ analytical predictions and, for a preset, with the paper's Tables I and II.
 Run i of a sweep uses seed ``--seed + i``; runs go over processes (``--workers``), each
 returning its summary dict, so a sweep gives the same numbers with any number of workers.
 Bad options exit 2 with one line ``hail: error: ...``; a failed run exits 1 naming its seed.
+The work a sweep may ask for is bounded (``LIMITS``, and ``MAX_LEGS_PER_RUN`` user visits per run),
+so that no option value makes it run out of memory or run for ever.
 """
 
 from __future__ import annotations
@@ -33,6 +35,14 @@ OPTION_OF = {"ferries": "--ferries", "s_min": "--s-min", "s_max": "--s-max", "de
              "profile": "--profile", "contact_range": "--contact-range", "start": "--start", "near_m": "--near-m"}
 
 
+# Bounds on the options (a flag beyond one is a usage error, exit 2).
+LIMITS = {"ferries": 100, "runs": 100_000, "workers": 1024, "side": 1e6, "coordinate": 1e6, "duration": 1e7,
+          "speed": 1e6, "decay": 1e7, "contact_range": 1e6, "near_m": 1e6}
+MIN_EDGE = 1e-3  # users closer than this are one user
+MAX_LEGS_PER_RUN = 200_000  # ferries x duration x s_max / shortest edge: the user visits a run simulates
+MAX_SEED = 2**63 - 1
+
+
 class UsageError(Exception):
     """Bad options: exit 2."""
 
@@ -56,22 +66,35 @@ class _Parser(argparse.ArgumentParser):
         raise UsageError(message)
 
 
-def _number(kind, minimum=None, strict=False):
+def _number(kind, minimum=None, strict=False, maximum=None):
     def parse(text: str):
+        shown = text if len(text) <= 40 else f"{text[:30]}..."
         try:
-            value = kind(text)
+            value = kind(text) if len(text) <= 100 else None  # int() of a huge string costs quadratic time
         except ValueError:
-            raise argparse.ArgumentTypeError(f"'{text}' is not a{'n integer' if kind is int else ' number'}")
+            value = None
+        if value is None:
+            raise argparse.ArgumentTypeError(f"'{shown}' is not a{'n integer' if kind is int else ' number'}")
         if isinstance(value, float) and not math.isfinite(value):
-            raise argparse.ArgumentTypeError(f"'{text}' is not a finite number")
+            raise argparse.ArgumentTypeError(f"'{shown}' is not a finite number")
         if minimum is not None and (value <= minimum if strict else value < minimum):
-            raise argparse.ArgumentTypeError(f"{text} must be {'>' if strict else '>='} {minimum:g}")
+            raise argparse.ArgumentTypeError(f"{shown} must be {'>' if strict else '>='} {minimum:g}")
+        if maximum is not None and value > maximum:
+            raise argparse.ArgumentTypeError(f"{shown} must be <= {maximum:g}")
         return value
     return parse
 
 
 positive_float = _number(float, 0, strict=True)
 positive_int = _number(int, 1)
+
+
+def bounded_float(maximum: float):
+    return _number(float, 0, strict=True, maximum=maximum)
+
+
+def bounded_int(maximum: int):
+    return _number(int, 1, maximum=maximum)
 
 
 def parse_polygon(text: str) -> list[tuple[float, float]]:
@@ -84,13 +107,18 @@ def parse_polygon(text: str) -> list[tuple[float, float]]:
         except ValueError:
             raise argparse.ArgumentTypeError(f"'{part}' is not a point x,y (expected \"x,y;x,y;...\")") from None
         if not (math.isfinite(x) and math.isfinite(y)):
-            raise argparse.ArgumentTypeError(f"'{part}' is not a finite point")
+            raise argparse.ArgumentTypeError(f"'{part[:40]}' is not a finite point")
+        if max(abs(x), abs(y)) > LIMITS["coordinate"]:
+            raise argparse.ArgumentTypeError(f"'{part[:40]}' is farther than {LIMITS['coordinate']:g} from the origin")
         points.append((x, y))
     if len(points) < 3:
         raise argparse.ArgumentTypeError(f"needs at least 3 points x,y;x,y;x,y (got {len(points)})")
     problem = route_problem(points)
     if problem:
         raise argparse.ArgumentTypeError(problem)
+    shortest = min(math.dist(points[i], points[(i + 1) % len(points)]) for i in range(len(points)))
+    if shortest < MIN_EDGE:
+        raise argparse.ArgumentTypeError(f"has an edge of {shortest:g} (expected every edge at least {MIN_EDGE:g})")
     return points
 
 
@@ -100,25 +128,29 @@ def build_parser() -> argparse.ArgumentParser:
                             "analytical predictions and (with --preset) the paper's Tables I and II.")
     p.add_argument("--preset", choices=PRESET_NAMES,
                    help="the paper's parameters for one table row; any option given explicitly overrides it")
-    p.add_argument("--ferries", type=positive_int, help="number of ferries N")
-    p.add_argument("--s-min", dest="s_min", type=positive_float, help="minimum speed")
-    p.add_argument("--s-max", dest="s_max", type=positive_float, help="maximum speed")
-    p.add_argument("--decay", type=positive_float, metavar="T", help="pheromone decay time T (steps or seconds)")
+    p.add_argument("--ferries", type=bounded_int(LIMITS["ferries"]), help="number of ferries N")
+    p.add_argument("--s-min", dest="s_min", type=bounded_float(LIMITS["speed"]), help="minimum speed")
+    p.add_argument("--s-max", dest="s_max", type=bounded_float(LIMITS["speed"]), help="maximum speed")
+    p.add_argument("--decay", type=bounded_float(LIMITS["decay"]), metavar="T",
+                   help="pheromone decay time T (steps or seconds)")
     g = p.add_mutually_exclusive_group()
-    g.add_argument("--side", type=positive_float, metavar="L", help="users on a square of side L (default 6)")
+    g.add_argument("--side", type=_number(float, MIN_EDGE, maximum=LIMITS["side"]), metavar="L",
+                   help="users on a square of side L (default 6)")
     g.add_argument("--polygon", type=parse_polygon, metavar="\"x,y;x,y;...\"",
                    help="users on a convex polygon, traversed in the given order")
-    p.add_argument("--duration", type=positive_float, help="run length (steps or seconds; default 900)")
-    p.add_argument("--runs", type=positive_int, help="number of runs (default 100)")
-    p.add_argument("--seed", type=_number(int, 0), help="base seed: run i uses seed + i (default 1)")
-    p.add_argument("--workers", type=positive_int,
+    p.add_argument("--duration", type=bounded_float(LIMITS["duration"]),
+                   help="run length (steps or seconds; default 900)")
+    p.add_argument("--runs", type=bounded_int(LIMITS["runs"]), help="number of runs (default 100)")
+    p.add_argument("--seed", type=_number(int, 0, maximum=MAX_SEED - LIMITS["runs"]),
+                   help="base seed: run i uses seed + i (default 1)")
+    p.add_argument("--workers", type=bounded_int(LIMITS["workers"]),
                    help=f"parallel processes (default all cores: {os.cpu_count()}); 1 runs in-process")
     p.add_argument("--profile", choices=list(PROFILES), help="simulator fidelity profile (default ideal)")
-    p.add_argument("--contact-range", dest="contact_range", type=positive_float,
+    p.add_argument("--contact-range", dest="contact_range", type=bounded_float(LIMITS["contact_range"]),
                    help="radio range of a user (default: co-located contact)")
     p.add_argument("--start", choices=["perimeter", "near_user"],
                    help="ferries start uniformly on the route, or near user 1 (default perimeter)")
-    p.add_argument("--near-m", dest="near_m", type=positive_float,
+    p.add_argument("--near-m", dest="near_m", type=bounded_float(LIMITS["near_m"]),
                    help="with --start near_user: start within this distance before user 1")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     p.add_argument("--plot", metavar="FILE.png",
@@ -149,7 +181,22 @@ def resolve(args: argparse.Namespace):
         raise UsageError("--near-m applies only with --start near_user")
     if settings["polygon"] is None:
         settings["polygon"] = square(settings["side"])
+    _bound_the_work(settings)
     return settings, pre, overridden
+
+
+def _bound_the_work(settings: dict) -> None:
+    """Refuse settings a run could not finish: a radio reaching two users at once, or too many visits."""
+    polygon = settings["polygon"]
+    shortest = min(math.dist(polygon[i], polygon[(i + 1) % len(polygon)]) for i in range(len(polygon)))
+    contact = settings["contact_range"]
+    if contact is not None and not contact < shortest / 2:
+        raise UsageError(f"--contact-range ({contact:g}) must be below half the shortest edge ({shortest:g}): "
+                         "a ferry would reach two users at once")
+    legs = settings["ferries"] * settings["duration"] * settings["s_max"] / shortest
+    if legs > MAX_LEGS_PER_RUN:
+        raise UsageError(f"a run would simulate about {legs:.3g} user visits (--ferries x --duration x --s-max / "
+                         f"shortest edge; at most {MAX_LEGS_PER_RUN:,}): shorten --duration or lengthen the edges")
 
 
 def run_kwargs(settings: dict, seed: int) -> dict:
