@@ -135,8 +135,14 @@ def _plugin_command(group: str, key: str):
     return run
 
 
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # argparse's usage and error, with a flag's value cut to one short line
+        self.print_usage(sys.stderr)
+        self.exit(2, f"{self.prog}: error: {_one_line(message)}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="hail", description="Run swarm algorithms on simulated and real vehicles.")
+    p = _Parser(prog="hail", description="Run swarm algorithms on simulated and real vehicles.")
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("run", help="run the algorithm a configuration names")

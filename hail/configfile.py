@@ -90,10 +90,10 @@ def read_bytes(path: Path) -> bytes:
     try:
         with open(path, "rb") as f:
             raw = f.read(MAX_BYTES + 1)  # bounded: /dev/zero and huge files are not read to the end
-    except OSError as exc:
-        raise ConfigError("", f"cannot read {path}: {exc.strerror or exc}") from None
+    except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the path
+        raise ConfigError("", f"cannot read {_short(str(path), 200)}: {getattr(exc, 'strerror', None) or exc}") from None
     if len(raw) > MAX_BYTES:
-        raise ConfigError("", f"{path} is larger than {MAX_BYTES:,} bytes (a configuration is a few kB)")
+        raise ConfigError("", f"{_short(str(path), 200)} is larger than {MAX_BYTES:,} bytes (a configuration is a few kB)")
     return raw
 
 

@@ -51,8 +51,9 @@ def _json_default(o: Any):
     return str(o)
 
 
-def _unwritable(folder: Path, exc: OSError) -> ConfigError:
-    return ConfigError("run.log.dir", f"cannot write the run log in {str(folder)[:200]}: {exc.strerror or exc}",
+def _unwritable(folder: Path, exc: Exception) -> ConfigError:
+    why = getattr(exc, "strerror", None) or exc
+    return ConfigError("run.log.dir", f"cannot write the run log in {str(folder)[:200]!r}: {why}",
                        str(folder), "a folder that can be created and written, or --no-log")
 
 
@@ -67,7 +68,7 @@ def new_run_folder(base: str | Path) -> Path:
             return folder
         except FileExistsError:
             continue
-        except OSError as exc:
+        except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the path
             raise _unwritable(folder, exc) from None
     raise ConfigError("run.log.dir", f"no free run folder next to {base}")
 
@@ -93,7 +94,7 @@ class RunLog:
             for name in _COLUMNS:  # open them all now: an unwritable folder is found before the run
                 if name != "states" or self.log_states:
                     self._out(name)
-        except OSError as exc:
+        except (OSError, ValueError) as exc:  # ValueError: a NUL byte in the path
             self._close_files()
             raise _unwritable(self.folder, exc) from None
 

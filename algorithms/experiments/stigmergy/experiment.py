@@ -39,7 +39,7 @@ OPTION_OF = {"ferries": "--ferries", "s_min": "--s-min", "s_max": "--s-max", "de
 LIMITS = {"ferries": 100, "runs": 100_000, "workers": 1024, "side": 1e6, "coordinate": 1e6, "duration": 1e7,
           "speed": 1e6, "decay": 1e7, "contact_range": 1e6, "near_m": 1e6}
 MIN_EDGE = 1e-3  # users closer than this are one user
-MAX_LEGS_PER_RUN = 200_000  # ferries x duration x s_max / shortest edge: the user visits a run simulates
+MAX_LEGS_PER_RUN = 50_000  # ferries x duration x s_max / shortest edge: the user visits a run simulates (~10 s)
 MAX_SEED = 2**63 - 1
 
 
@@ -324,6 +324,9 @@ def make_plot(settings: dict, path: str, units: dict) -> dict:
 
 
 def _fail(message: str, code: int) -> int:
+    message = " ".join(str(message).split())
+    if len(message) > 300:  # an option's value can be huge
+        message = f"{message[:270]}... ({len(message)} characters)"
     print(f"hail: error: {message}", file=sys.stderr)
     return code
 
