@@ -56,6 +56,10 @@ class DeadlockError(HailError):
     """A virtual-time run has nothing left to wait for yet did not finish."""
 
 
+class LivelockError(HailError):
+    """A virtual-time run keeps running callbacks without its clock ever advancing."""
+
+
 class CommandRejected(HailError):
     """A command was refused by the gate, the bounds, or the vehicle."""
 

@@ -6,18 +6,31 @@ as its callbacks take to run. When nothing is ready and no timer is scheduled,
 the run can never progress; the loop raises ``DeadlockError`` instead of hanging
 (after a short real-time grace, so a thread finishing an executor job or a
 signal can still wake it).
+
+The opposite failure, a livelock, is reported too: callbacks that keep running
+for ``livelock_after_s`` of wall time (default 20 s) while the virtual clock
+never advances raise ``LivelockError``. A coroutine that never yields at all
+(one callback that never returns) is interrupted inside that callback by a
+watchdog thread, and a SIGINT/SIGTERM arriving while one callback has run for
+over a second interrupts it the same way, so such a run still stops on a signal.
 """
 
 from __future__ import annotations
 
 import asyncio
+import ctypes
 import math
 import selectors
+import signal
+import threading
+import time
 
-from .errors import DeadlockError
+from .errors import DeadlockError, LivelockError
 
 
 _POLL_EVERY = 64  # busy iterations between real polls of the file descriptors
+LIVELOCK_AFTER_S = 20.0  # wall seconds without the virtual clock advancing: far beyond any sane callback burst
+_SIGNAL_BUSY_S = 1.0  # a signal arriving while one callback has run this long interrupts that callback
 
 
 class _VirtualSelector(selectors.BaseSelector):
@@ -48,6 +61,7 @@ class _VirtualSelector(selectors.BaseSelector):
         if timeout is None:
             # Nothing ready, no timer: only another thread or a signal can help.
             events = self._real.select(self._grace_s)
+            self._loop._progress_wall_s = time.monotonic()
             if not events:
                 raise DeadlockError(
                     f"virtual-time run deadlocked at t={self._loop.time():.3f} s: "
@@ -63,6 +77,7 @@ class _VirtualSelector(selectors.BaseSelector):
         self._zero_polls += 1
         if self._zero_polls >= _POLL_EVERY:
             self._zero_polls = 0
+            self._loop._check_livelock()
             return self._real.select(0)
         return []
 
@@ -70,10 +85,70 @@ class _VirtualSelector(selectors.BaseSelector):
 class VirtualTimeLoop(asyncio.SelectorEventLoop):
     """``asyncio.SelectorEventLoop`` whose ``time()`` is virtual and starts at 0."""
 
-    def __init__(self, deadlock_grace_s: float = 0.25):
+    def __init__(self, deadlock_grace_s: float = 0.25, livelock_after_s: float | None = None):
         self._virtual_now_s = 0.0
+        self.livelock_after_s = LIVELOCK_AFTER_S if livelock_after_s is None else livelock_after_s
+        self._progress_wall_s = time.monotonic()  # last clock advance (or wait for real events)
+        self._step_wall_s = self._progress_wall_s  # start of the current loop iteration
+        self._loop_thread_id: int | None = None
         super().__init__(selector=_VirtualSelector(self, deadlock_grace_s))
         self.virtual = True
+
+    # -- livelock -----------------------------------------------------------------------
+
+    def _livelock_error(self, why: str) -> LivelockError:
+        return LivelockError(f"virtual-time run livelocked at t={self._virtual_now_s:.3f} s: {why}")
+
+    def _check_livelock(self) -> None:
+        stalled_s = time.monotonic() - self._progress_wall_s
+        if stalled_s > self.livelock_after_s:
+            raise self._livelock_error(f"callbacks ran for {stalled_s:.1f} s of wall time "
+                                       "without the clock advancing")
+
+    def _run_once(self):
+        self._step_wall_s = time.monotonic()
+        super()._run_once()
+
+    def run_forever(self):
+        self._loop_thread_id = threading.get_ident()
+        self._progress_wall_s = self._step_wall_s = time.monotonic()
+        done = threading.Event()
+        watchdog = threading.Thread(target=self._watch, args=(done,), name="hail-vloop-watchdog", daemon=True)
+        watchdog.start()
+        try:
+            super().run_forever()
+        finally:
+            done.set()
+            watchdog.join()
+
+    def _watch(self, done: threading.Event) -> None:
+        """One callback that never returns cannot be seen from inside the loop: raise
+        ``LivelockError`` inside it from here (the next loop iteration resets the stall)."""
+        period_s = min(1.0, self.livelock_after_s / 4)
+        while not done.wait(period_s):
+            if time.monotonic() - self._step_wall_s > self.livelock_after_s:
+                self._step_wall_s = time.monotonic()
+                self._interrupt_callback()
+
+    def _interrupt_callback(self) -> None:
+        message = str(self._livelock_error(f"a callback ran over {self.livelock_after_s:g} s without yielding"))
+        # The interpreter raises a class with no arguments: give it its message this way.
+        error_class = type("LivelockError", (LivelockError,), {"__init__": lambda e: LivelockError.__init__(e, message)})
+        ctypes.pythonapi.PyThreadState_SetAsyncExc(ctypes.c_ulong(self._loop_thread_id),
+                                                   ctypes.py_object(error_class))
+
+    def add_signal_handler(self, sig, callback, *args):
+        super().add_signal_handler(sig, callback, *args)
+        # asyncio's own Python-level handler does nothing (the wakeup fd carries the signal to the
+        # next iteration); this one also breaks a callback that would never let that iteration come.
+        signal.signal(sig, self._on_signal)
+
+    def _on_signal(self, signum, frame) -> None:
+        busy_s = time.monotonic() - self._step_wall_s
+        if busy_s > _SIGNAL_BUSY_S:
+            self._step_wall_s = time.monotonic()
+            raise self._livelock_error(f"a callback ran {busy_s:.1f} s without yielding; "
+                                       f"interrupted by {signal.Signals(signum).name}")
 
     def time(self) -> float:
         return self._virtual_now_s
@@ -85,6 +160,7 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         if scheduled and abs(scheduled[0]._when - target_s) < 1e-6:
             target_s = max(target_s, scheduled[0]._when)
         self._virtual_now_s = target_s
+        self._progress_wall_s = time.monotonic()
         self._unstick()
 
     def _unstick(self) -> None:
@@ -97,13 +173,13 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
             self._virtual_now_s = math.nextafter(now_s, math.inf)
 
 
-def new_virtual_loop(deadlock_grace_s: float = 0.25) -> VirtualTimeLoop:
-    return VirtualTimeLoop(deadlock_grace_s)
+def new_virtual_loop(deadlock_grace_s: float = 0.25, livelock_after_s: float | None = None) -> VirtualTimeLoop:
+    return VirtualTimeLoop(deadlock_grace_s, livelock_after_s)
 
 
-def run_virtual(coro, *, deadlock_grace_s: float = 0.25):
+def run_virtual(coro, *, deadlock_grace_s: float = 0.25, livelock_after_s: float | None = None):
     """Run ``coro`` to completion on a fresh virtual-time loop (like ``asyncio.run``)."""
-    with asyncio.Runner(loop_factory=lambda: VirtualTimeLoop(deadlock_grace_s)) as runner:
+    with asyncio.Runner(loop_factory=lambda: VirtualTimeLoop(deadlock_grace_s, livelock_after_s)) as runner:
         return runner.run(coro)
 
 

@@ -299,3 +299,82 @@ async def test_clock_follows_the_wall_on_an_ordinary_loop():
     with pytest.raises(TimeoutError):
         async with clock.timeout(0.02):
             await asyncio.Event().wait()  # on a real loop this just waits; the timeout ends it
+
+
+# -- livelock --------------------------------------------------------------------------
+
+
+def test_a_loop_that_spins_without_the_clock_advancing_raises_livelock():
+    from hail.errors import LivelockError
+
+    async def spin():
+        await asyncio.sleep(5)
+        while True:
+            await asyncio.sleep(0)  # yields, but time never moves
+
+    with pytest.raises(LivelockError, match="t=5.000"):
+        run_in_thread(spin_main(spin, livelock_after_s=0.3))
+
+
+def spin_main(spin, livelock_after_s):
+    """A coroutine that runs ``spin`` on a loop with a short livelock threshold."""
+    async def main():
+        asyncio.get_running_loop().livelock_after_s = livelock_after_s
+        await spin()
+    return main()
+
+
+def test_a_coroutine_that_never_yields_is_interrupted_as_a_livelock():
+    from hail.errors import LivelockError
+
+    async def never_yields():
+        await asyncio.sleep(1)
+        n = 0
+        while True:  # one callback that never returns
+            n += 1
+
+    with pytest.raises(LivelockError):
+        run_in_thread(spin_main(never_yields, livelock_after_s=0.5))
+
+
+def test_a_signal_interrupts_a_coroutine_that_never_yields():
+    import os
+    import signal
+    from hail.errors import LivelockError
+
+    heard = []
+
+    async def main():
+        loop = asyncio.get_running_loop()
+        loop.livelock_after_s = 30.0  # the watchdog is only a backstop: the signal must do it
+        loop.add_signal_handler(signal.SIGINT, heard.append, "SIGINT")
+        threading.Timer(1.5, os.kill, (os.getpid(), signal.SIGINT)).start()
+        try:
+            while True:
+                pass
+        except LivelockError as exc:
+            await asyncio.sleep(0.1)  # let the loop hand the signal to its handler
+            return str(exc)
+
+    message = run_virtual(main())
+    assert "SIGINT" in message and heard == ["SIGINT"]
+
+
+def test_a_run_whose_algorithm_spins_ends_with_a_livelock_error(monkeypatch, tmp_path):
+    import hail
+    from hail import Algorithm
+    from hail.config import parse_config
+    from hail import vloop
+
+    class Spin(Algorithm):
+        async def run(self, ctx):
+            while True:
+                pass
+
+    monkeypatch.setattr(vloop, "LIVELOCK_AFTER_S", 0.5)
+    monkeypatch.setattr(hail.registry, "load_algorithm", lambda name, *a: Spin)
+    cfg = parse_config({"world": {"origin": {"lat_deg": 0, "lon_deg": 0, "alt_m": 0}},
+                        "vehicles": [{"id": "a", "driver": "sim", "start": [0, 0, 0]}],
+                        "algorithm": {"name": "spin"}, "run": {"duration_s": 60, "seed": 1}})
+    result = hail.run(cfg, log_dir=tmp_path)
+    assert result.stopped_by == "error" and "livelocked" in result.error
