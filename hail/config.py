@@ -383,6 +383,12 @@ def parse_config(data: Any, *, check_plugins: bool = True) -> Config:
         defaults, vehicles, algorithm = (cfg.defaults, list(enumerate(cfg.vehicles)), cfg.algorithm) if cfg \
             else _valid_parts(data)
         errors += _plugin_errors(defaults, vehicles, algorithm, cfg)
+    if cfg is not None and check_plugins and cfg.run.clock == "virtual" and not errors:
+        real = sorted({d for v in cfg.vehicles if not getattr(registry.load_driver(d := cfg.driver_of(v)), "virtual",
+                                                                   False)})
+        if real:
+            errors.append(ConfigError("run.clock", f"virtual time needs every driver to be virtual ({', '.join(real)} "
+                                      "is real-time)", "virtual", "'auto' or 'real' with real-time drivers"))
     if cfg is not None and cfg.run.autonomy == "manual" and cfg.run.clock == "virtual":
         errors.append(ConfigError("run.autonomy", "manual autonomy needs an operator in real time", "manual",
                                   "run.clock 'real' or 'auto' with a real-time driver, or autonomy 'when_ready'"))

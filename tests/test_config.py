@@ -614,3 +614,12 @@ def test_stigmergy_parameters_must_be_finite_and_bounded(key, value):
     data["algorithm"]["params"][key] = value
     paths = [e.path for e in errors_of(error_of(data))]
     assert f"algorithm.params.{key}" in paths, paths
+
+
+def test_virtual_time_with_a_real_time_driver_is_refused_at_validation(base):
+    base["run"]["clock"] = "virtual"
+    base["defaults"]["driver"] = "mavsdk"
+    for v in base["vehicles"]:
+        v["address"] = "udpin://0.0.0.0:14540"
+    errors = errors_of(error_of(base))
+    assert [e.path for e in errors] == ["run.clock"] and "mavsdk is real-time" in str(errors[0])

@@ -398,8 +398,12 @@ def test_virtual_clock_with_a_real_time_driver_is_refused(clean_registry):
         virtual = False
 
     registry.register(registry.DRIVERS, "test-realmock", RealMock)
-    cfg = hail.load_config(EXAMPLE, {"defaults.driver": "test-realmock", "run.clock": "virtual"})
-    with pytest.raises(hail.ConfigError) as info:
+    with pytest.raises(hail.ConfigError) as info:  # refused at validation already
+        hail.load_config(EXAMPLE, {"defaults.driver": "test-realmock", "run.clock": "virtual"})
+    assert info.value.path == "run.clock"
+    cfg = hail.load_config(EXAMPLE, {"defaults.driver": "test-realmock"}, check_plugins=False)
+    cfg = cfg.model_copy(update={"run": cfg.run.model_copy(update={"clock": "virtual"})})
+    with pytest.raises(hail.ConfigError) as info:  # and by the runner, for a config built without it
         hail.run(cfg)
     assert info.value.path == "run.clock"
 

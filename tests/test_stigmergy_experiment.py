@@ -6,6 +6,7 @@ from __future__ import annotations
 import io
 import json
 import math
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -363,3 +364,45 @@ def test_two_workers_give_the_same_numbers_as_one(capsys):
     other, _ = run_json(capsys, "--preset", "table1-n2", "--runs", "4", "--duration", "400", "--seed", "22",
                         "--workers", "2")
     assert other["metrics"]["dissemination_time"] != one["metrics"]["dissemination_time"]  # seeds matter
+
+
+def _children(pid: int) -> list[int]:
+    try:
+        return [int(c) for c in Path(f"/proc/{pid}/task/{pid}/children").read_text().split()]
+    except OSError:
+        return []
+
+
+def _alive(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[1][0] not in "ZX"
+    except OSError:
+        return False
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="reads the worker processes from /proc")
+@pytest.mark.parametrize("sig, code", [("SIGTERM", 143), ("SIGINT", 130)])
+def test_a_signal_to_the_sweep_alone_stops_its_busy_workers(sig, code):
+    import signal
+
+    def ctrl_c_as_at_a_terminal():  # a background test run may inherit SIGINT ignored
+        signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+    proc = subprocess.Popen([str(HAIL), "experiment", "stigmergy", "--preset", "table1-n2", "--runs", "100",
+                             "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
+                            preexec_fn=ctrl_c_as_at_a_terminal)
+    try:
+        assert "runs" in proc.stderr.readline()  # the first progress line: the workers are busy
+        workers = _children(proc.pid)
+        assert workers
+        os.kill(proc.pid, getattr(signal, sig))  # the parent only, not its process group
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == code, err
+    assert err.strip().splitlines()[-1] in ("hail: error: terminated", "hail: error: interrupted")
+    assert "Traceback" not in err
+    assert not [w for w in workers if _alive(w)]

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import signal
 import sys
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
@@ -41,6 +42,10 @@ LIMITS = {"ferries": 100, "runs": 100_000, "workers": 1024, "side": 1e6, "coordi
 MIN_EDGE = 1e-3  # users closer than this are one user
 MAX_LEGS_PER_RUN = 50_000  # ferries x duration x s_max / shortest edge: the user visits a run simulates (~10 s)
 MAX_SEED = 2**63 - 1
+
+
+class Terminated(BaseException):
+    """SIGTERM reached the sweep: the workers are stopped, then the command exits 143."""
 
 
 class UsageError(Exception):
@@ -281,7 +286,8 @@ def sweep(settings: dict, workers: int, progress: Progress | None = None) -> lis
         for i, kw in jobs:
             take(*run_one(i, kw))
         return summaries
-    pool = ProcessPoolExecutor(max_workers=workers)
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_ignores_ctrl_c)
+    old_term = _raise_on_sigterm()
     try:
         index_of = {pool.submit(run_one, i, kw): i for i, kw in jobs}
         pending = set(index_of)
@@ -296,10 +302,40 @@ def sweep(settings: dict, workers: int, progress: Progress | None = None) -> lis
                     raise RunFailed(i, seed + i, f"{type(exc).__name__}: {exc}")
                 take(*fut.result())
     except BaseException:
-        pool.shutdown(wait=True, cancel_futures=True)
+        _stop_workers(pool)
         raise
+    finally:
+        if old_term is not None:
+            signal.signal(signal.SIGTERM, old_term)
     pool.shutdown(wait=True)
     return summaries
+
+
+def _worker_ignores_ctrl_c() -> None:
+    # Ctrl-C is the parent's to handle: it stops the workers (a worker busy in a run would not see it soon)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler, inherited through fork
+
+
+def _raise_on_sigterm():
+    """SIGTERM raises ``Terminated`` in the sweep, so its workers are stopped, not orphaned."""
+    def terminated(signum, frame):
+        raise Terminated
+    try:
+        return signal.signal(signal.SIGTERM, terminated)
+    except ValueError:  # not the main thread: leave SIGTERM alone
+        return None
+
+
+def _stop_workers(pool: ProcessPoolExecutor) -> None:
+    """Stop now: busy workers are terminated (waiting for their runs could take minutes)."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())  # the executor has no public handle
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in processes:
+        if p.is_alive():
+            p.terminate()
+    for p in processes:
+        p.join(timeout=5)
 
 
 def make_plot(settings: dict, path: str, units: dict) -> dict:
@@ -364,6 +400,8 @@ def main(argv: list[str] | None = None) -> int:
         summaries = sweep(settings, workers)
     except RunFailed as exc:
         return _fail(str(exc), 1)
+    except Terminated:
+        return _fail("terminated", 143)
 
     polygon = [list(p) for p in settings["polygon"]]
     parameters = {
