@@ -9,12 +9,16 @@ launch, hold, land, status.
 from __future__ import annotations
 
 import asyncio
+import os
 import shlex
 import sys
 import time
 from typing import TextIO
 
 from .errors import HailError
+
+MAX_LINE_BYTES = 4096  # an operator command is a few words; anything longer is refused unread
+_READ_BYTES = 65536
 
 HELP = ("commands: auto on|off [ID] | launch | hold [ID] | land [ID] | takeoff ID ALT_M | "
         "goto ID X Y Z SPEED | status | stop | help")
@@ -96,6 +100,8 @@ class OperatorConsole:
         self._tasks: set[asyncio.Task] = set()
         self._stop = None
         self.stop_requested = False
+        self._pending = b""  # bytes read after the last newline
+        self._skipping = False  # inside an over-long line: drop up to its newline
 
     def attach(self, swarm, cfg, stop=None) -> None:
         self.swarm, self.cfg, self._stop = swarm, cfg, stop
@@ -127,13 +133,42 @@ class OperatorConsole:
         self.out.flush()
 
     def _on_readable(self) -> None:
-        line = self.stream.readline()
-        if not line:
+        # One read of a readable fd returns what is there without waiting for a newline, so a
+        # partial or endless line never blocks the loop; lines are split and bounded here.
+        try:
+            data = os.read(self._reader_fd, _READ_BYTES)
+        except BlockingIOError:
+            return
+        except OSError:
+            data = b""
+        if not data:
             self._stop_reading()
             return
-        task = asyncio.get_running_loop().create_task(self.execute(line))
-        self._tasks.add(task)
-        task.add_done_callback(self._tasks.discard)
+        for line in self._lines(data):
+            task = asyncio.get_running_loop().create_task(self.execute(line))
+            self._tasks.add(task)
+            task.add_done_callback(self._tasks.discard)
+
+    def _lines(self, data: bytes) -> list[str]:
+        """The complete lines in ``data`` (after what was pending), refusing over-long ones."""
+        *complete, rest = (self._pending + data).split(b"\n")
+        lines = []
+        for raw in complete:
+            if self._skipping:
+                self._skipping = False  # the tail of a line already refused
+            elif len(raw) > MAX_LINE_BYTES:
+                self._refuse_long_line()
+            else:
+                lines.append(raw.decode("utf-8", errors="replace"))
+        if self._skipping or len(rest) > MAX_LINE_BYTES:
+            if not self._skipping:
+                self._refuse_long_line()
+            self._skipping, rest = True, b""
+        self._pending = rest
+        return lines
+
+    def _refuse_long_line(self) -> None:
+        self.say(f"error: line longer than {MAX_LINE_BYTES} bytes refused")
 
     def _targets(self, args: list[str]):
         if not args or args[0] == "all":
