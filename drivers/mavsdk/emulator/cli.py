@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import math
 import signal
 import sys
 
@@ -20,7 +21,7 @@ from hail.types import Geodetic, Vec3
 
 from .link import Faults
 from .node import NodeConfig, VehicleNode
-from .params import ParamTable
+from .params import INT32, ParamTable
 from .telemetry import STREAM_NAMES
 
 DEFAULT_ORIGIN = "47.397742,8.545594,488.0"  # PX4 SITL's default home (Zurich)
@@ -28,6 +29,23 @@ DEFAULT_ORIGIN = "47.397742,8.545594,488.0"  # PX4 SITL's default home (Zurich)
 
 class UsageError(ValueError):
     pass
+
+
+MAX_VALUE = 1e6  # no flag of the emulator means anything beyond this (s, m, Hz, m/s)
+# parameters that are speeds must be > 0, these others >= 0; the rest (e.g. COM_DISARM_*: <= 0 is never) any finite
+_POSITIVE_PARAMS = ("MPC_XY_CRUISE", "MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_TKO_SPEED",
+                    "MPC_LAND_SPEED", "MPC_VEL_MANUAL")
+_NON_NEGATIVE_PARAMS = ("MIS_TAKEOFF_ALT", "MPC_ACC_HOR", "MPC_XY_P", "COM_OF_LOSS_T", "COM_RC_LOSS_T",
+                        "RTL_RETURN_ALT")
+
+
+def _in_range(option: str, value: float, low: float, high: float = MAX_VALUE, low_open: bool = False) -> float:
+    """``value`` if finite and in [low, high] (``(low, high]`` with ``low_open``), else a ``UsageError``."""
+    ok = math.isfinite(value) and (value > low if low_open else value >= low) and value <= high
+    if not ok:
+        bracket = "(" if low_open else "["
+        raise UsageError(f"{option} must be a finite number in {bracket}{low:g}, {high:g}], got {value!r}")
+    return value
 
 
 def _floats(text: str, n: tuple[int, ...], what: str) -> list[float]:
@@ -60,9 +78,20 @@ def _param_override(text: str, table: ParamTable) -> tuple[str, float]:
         known = ", ".join(p.name for p in table)
         raise UsageError(f"--param: expected NAME=VALUE with NAME one of {known}, got {text!r}")
     try:
-        return name, float(value)
+        number = float(value)
     except ValueError:
         raise UsageError(f"--param {name}: not a number: {value!r}") from None
+    option = f"--param {name}"
+    if name in _POSITIVE_PARAMS:
+        return name, _in_range(option, number, 0.0, low_open=True)
+    if name in _NON_NEGATIVE_PARAMS:
+        return name, _in_range(option, number, 0.0)
+    if table.lookup(name).type == INT32:
+        _in_range(option, number, -(2**31), 2**31 - 1)
+        if not number.is_integer():
+            raise UsageError(f"{option} must be an integer, got {value!r}")
+        return name, number
+    return name, _in_range(option, number, -MAX_VALUE)
 
 
 def _stream_rate(text: str) -> tuple[int, float]:
@@ -74,8 +103,7 @@ def _stream_rate(text: str) -> tuple[int, float]:
         hz = float(value)
     except ValueError:
         raise UsageError(f"--stream {name}: not a number: {value!r}") from None
-    if not hz >= 0:
-        raise UsageError(f"--stream {name}: the rate must be >= 0, got {value!r}")
+    _in_range(f"--stream {name}", hz, 0.0, 1000.0)
     return getattr(mav, f"MAVLINK_MSG_ID_{name}"), hz
 
 
@@ -137,10 +165,22 @@ def configs(args) -> list[NodeConfig]:
     lat, lon, alt = _floats(args.origin, (3,), "--origin")
     if not (-90 <= lat <= 90 and -180 <= lon <= 180):
         raise UsageError(f"--origin: latitude/longitude out of range: {args.origin}")
+    _in_range("--origin altitude", alt, -1000.0, 10000.0)
     if len(args.start) > args.count:
         raise UsageError(f"--start given {len(args.start)} times for {args.count} vehicle(s)")
-    if not args.rate_hz > 0 or not args.fix_delay >= 0 or not args.max_accel >= 0 or not args.battery_drain >= 0:
-        raise UsageError("--rate-hz must be > 0; --fix-delay, --max-accel and --battery-drain >= 0")
+    _in_range("--spacing", args.spacing, -1000.0, 1000.0)
+    _in_range("--rate-hz", args.rate_hz, 0.0, 1000.0, low_open=True)
+    _in_range("--fix-delay", args.fix_delay, 0.0, 3600.0)
+    _in_range("--max-accel", args.max_accel, 0.0, 100.0)
+    _in_range("--battery-drain", args.battery_drain, 0.0, 1.0)
+    _in_range("--loss", args.loss, 0.0, 0.999)
+    _in_range("--latency-ms", args.latency_ms, 0.0, 60_000.0)
+    if args.drop_link_after is not None:
+        _in_range("--drop-link-after", args.drop_link_after, 0.0)
+    if args.duration is not None:
+        _in_range("--duration", args.duration, 0.0, low_open=True)
+    if not 0 <= args.seed < 2**32:
+        raise UsageError(f"--seed must be in [0, 2**32), got {args.seed}")
     try:
         faults = Faults(args.loss, args.latency_ms / 1000.0, args.drop_link_after)
     except ValueError as exc:
@@ -155,7 +195,7 @@ def configs(args) -> list[NodeConfig]:
     out = []
     for i in range(args.count):
         if i < len(args.start):
-            e, n, *u = _floats(args.start[i], (2, 3), "--start")
+            e, n, *u = (_in_range("--start", c, -MAX_VALUE) for c in _floats(args.start[i], (2, 3), "--start"))
             start = Vec3(e, n, u[0] if u else 0.0)
         else:
             start = Vec3(i * args.spacing, 0.0, 0.0)

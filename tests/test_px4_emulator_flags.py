@@ -1,0 +1,59 @@
+"""``hail emulate px4``'s flags: any value, numeric or not, ends in a configuration or a one-line
+usage error (exit 2), never a traceback. In-process over the flag parser; bounded and seeded."""
+
+from __future__ import annotations
+
+import contextlib
+import io
+
+import pytest
+from hypothesis import given, settings, strategies as st
+
+pytest.importorskip("pymavlink")
+
+from hail_drivers.mavsdk.emulator.cli import UsageError, build_parser, configs, main  # noqa: E402
+
+FLOAT_FLAGS = ("--spacing", "--rate-hz", "--fix-delay", "--max-accel", "--battery-drain", "--loss", "--latency-ms",
+               "--drop-link-after", "--duration")
+INT_FLAGS = ("--count", "--base-port", "--listen-base-port", "--seed")
+PARAMS = ("MPC_XY_VEL_MAX", "MPC_ACC_HOR", "COM_DISARM_LAND", "COM_HOME_EN", "MIS_TAKEOFF_ALT")
+
+numbers = st.one_of(st.floats(allow_nan=True, allow_infinity=True), st.integers(-10**6, 10**6),
+                    st.sampled_from(["nan", "inf", "-inf", "-5", "0", "1e308", "-0", "x"]))
+text_number = numbers.map(str)
+flag = st.one_of(
+    st.tuples(st.sampled_from(FLOAT_FLAGS + INT_FLAGS), text_number),
+    st.tuples(st.just("--param"), st.builds(lambda n, v: f"{n}={v}", st.sampled_from(PARAMS), text_number)),
+    st.tuples(st.just("--stream"), text_number.map(lambda v: f"ATTITUDE={v}")),
+    st.tuples(st.just("--origin"), st.lists(text_number, min_size=3, max_size=3).map(",".join)),
+    st.tuples(st.just("--start"), st.lists(text_number, min_size=2, max_size=3).map(",".join)),
+)
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.lists(flag, max_size=4))
+def test_no_flag_value_gives_a_traceback(flags):
+    argv = [f"{name}={value}" for name, value in flags]
+    try:
+        args = build_parser().parse_args(argv)
+    except SystemExit:
+        return  # argparse's own usage error
+    try:
+        nodes = configs(args)
+    except UsageError:
+        return
+    for node in nodes:  # what was accepted is sane
+        assert 0 < node.position_hz <= 1000
+        assert all(v == v and abs(v) != float("inf") for v in node.params.values())
+
+
+@pytest.mark.parametrize("argv", [["--rate-hz", "inf"], ["--latency-ms", "nan"], ["--duration", "nan"],
+                                  ["--param", "MPC_XY_VEL_MAX=-5"], ["--drop-link-after", "nan"],
+                                  ["--fix-delay", "inf"], ["--spacing", "nan"], ["--start", "nan,0"],
+                                  ["--battery-drain", "-1"], ["--loss", "nan"], ["--max-accel", "inf"],
+                                  ["--stream", "ATTITUDE=inf"], ["--origin", "0,0,nan"], ["--seed", "-1"]])
+def test_each_bad_number_is_a_usage_error_with_exit_2(argv):
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        assert main(argv) == 2
+    assert err.getvalue().startswith("hail: error: ") and err.getvalue().count("\n") == 1
