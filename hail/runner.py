@@ -78,11 +78,15 @@ def run(config: Config | Run | str | Path, *, log_dir: str | Path | None = None,
 
 class _StopSignals:
     """Ctrl-C and SIGTERM cancel the run's task, and remember that they did: only that
-    cancellation ends the run as an interrupt; any other propagates to the caller."""
+    cancellation ends the run as an interrupt; any other propagates to the caller. The handlers
+    stay through the stop phase: a signal then escalates, ending the wait for the final hold or
+    touchdown (the vehicles have their last command) so the links and the log are closed now."""
 
     def __init__(self, task: asyncio.Task | None, install: bool):
         self.task = task
         self.received = False
+        self.cancels = 0  # cancellations of ``task`` made here, each to be uncancelled
+        self.stop_phase: asyncio.Task | None = None
         self._installed: list[int] = []
         if task is None or not install:
             return
@@ -95,9 +99,18 @@ class _StopSignals:
                 pass  # not the main thread, or no signal support
 
     def stop(self) -> None:
+        if self.stop_phase is not None:
+            self.stop_phase.cancel()  # escalate: stop waiting for the vehicles
+            return
         self.received = True
-        if self.task is not None:
+        if self.task is not None and not self.task.done():
             self.task.cancel()
+            self.cancels += 1
+
+    def uncancel(self) -> None:
+        while self.cancels and self.task is not None and self.task.cancelling():
+            self.task.uncancel()
+            self.cancels -= 1
 
     def remove(self) -> None:
         loop = asyncio.get_running_loop()
@@ -151,8 +164,7 @@ async def run_async(config: Config | Run, *, log_dir: str | Path | None = None, 
     except asyncio.CancelledError:
         if stops.received:
             result.stopped_by = "operator" if getattr(console, "stop_requested", False) else "interrupt"
-            if main is not None:
-                main.uncancel()
+            stops.uncancel()
         else:
             cancelled_from_outside = True
             result.stopped_by = "cancelled"
@@ -164,29 +176,39 @@ async def run_async(config: Config | Run, *, log_dir: str | Path | None = None, 
         where = traceback.extract_tb(exc.__traceback__)[-1] if exc.__traceback__ else None
         result.error = f"{type(exc).__name__}: {exc}" + (f" ({where.filename}:{where.lineno})" if where else "")
     finally:
-        stops.remove()
-        if console is not None:
-            await console.detach()
-        if algo_task is not None and not algo_task.done():
-            algo_task.cancel()
-            await asyncio.gather(algo_task, return_exceptions=True)
-        result.run_time_s = clock.now()
-        await _stop_all(swarm, cfg.run.on_stop)
-        for t in side_tasks:
-            t.cancel()
-        await asyncio.gather(*side_tasks, return_exceptions=True)
-        if reporter is not None:
-            reporter.tick(clock.now(), force=True)
-            reporter.finished()
-        await swarm.close()
-        await the_run.drivers.close_shared()
-        the_run.events.close()
-        result.algorithm = _safe_summary(algorithm)
-        result.vehicles = {v.id: _vehicle_summary(v) for v in swarm}
-        if log is not None:
-            stop_logging()
-            log.close()
-        result.wall_time_s = time.perf_counter() - wall0
+        try:
+            if console is not None:
+                await console.detach()
+            if algo_task is not None and not algo_task.done():
+                algo_task.cancel()
+                await asyncio.gather(algo_task, return_exceptions=True)
+            result.run_time_s = clock.now()
+            # From here a signal cancels only the stop phase, never this task: the close below always runs.
+            stops.stop_phase = loop.create_task(_stop_all(swarm, cfg.run.on_stop), name="hail-stop")
+            try:
+                await asyncio.wait({stops.stop_phase})
+            except asyncio.CancelledError:  # from outside: still end the stop phase's task
+                stops.stop_phase.cancel()
+                await asyncio.gather(stops.stop_phase, return_exceptions=True)
+                raise
+            stops.uncancel()  # a signal that landed just before the stop phase began
+            for t in side_tasks:
+                t.cancel()
+            await asyncio.gather(*side_tasks, return_exceptions=True)
+            if reporter is not None:
+                reporter.tick(clock.now(), force=True)
+                reporter.finished()
+            await swarm.close()
+            await the_run.drivers.close_shared()
+        finally:
+            stops.remove()
+            the_run.events.close()
+            result.algorithm = _safe_summary(algorithm)
+            result.vehicles = {v.id: _vehicle_summary(v) for v in swarm}
+            if log is not None:
+                stop_logging()
+                log.close()
+            result.wall_time_s = time.perf_counter() - wall0
     if cancelled_from_outside:
         raise asyncio.CancelledError
     return result
