@@ -117,6 +117,14 @@ def test_mavsdk_results_become_reasons_with_the_vehicles_words():
     assert isinstance(other, DriverError) and "boom" in str(other)
 
 
+def test_an_unanswered_parameter_set_is_a_lost_link_not_an_invalid_argument():
+    # set_takeoff_altitude answers PARAMETER_ERROR when the parameter exchange times out (50 % loss)
+    error = translate(ActionError(ActionResult.PARAMETER_ERROR, "set_takeoff_altitude"), "takeoff", param_set=True)
+    assert isinstance(error, LinkError) and "takeoff" in str(error)
+    # a call that sets no parameter keeps MAVSDK's meaning
+    assert translate(ActionError(ActionResult.PARAMETER_ERROR, "x"), "goto").reason is Reason.INVALID
+
+
 def test_local_frame_maps_the_run_frame_to_the_vehicles_own_ned_and_back():
     run = Frame(Geodetic(*ORIGIN))
     boot = Vec3(40.0, -25.0, 3.0)  # the vehicle's EKF origin, in the run frame

@@ -197,8 +197,9 @@ class MavsdkDriver(Driver):
             raise LinkError(f"{self.vehicle_id}: {command}: link lost")
 
     async def _call(self, command: str, make_call, words: bool = True,
-                    effect: Callable[[], bool] | None = None):
+                    effect: Callable[[], bool] | None = None, param_set: bool = False):
         """One MAVSDK call, bounded in time, its failure as a ``HailError`` with the vehicle's words.
+        ``param_set``: the call sets a parameter (its failure is then the link's, see ``translate``).
 
         ``effect`` tells from telemetry whether the command took hold: on a lossy link the vehicle
         may act on a command whose acknowledgement never arrives, and that is an acceptance."""
@@ -218,14 +219,14 @@ class MavsdkDriver(Driver):
             self.cancelled_outcome = "refused" if refused else "accepted" if future.done() else "unknown"
             raise
         except Exception as exc:
-            error = translate(exc, command)
+            error = translate(exc, command, param_set=param_set)
             if isinstance(error, LinkError) and effect is not None and self._feed.connected \
                     and await self._until(effect, EFFECT_WAIT_S):
                 log.info("%s: %s: no acknowledgement, but the vehicle did it", self.vehicle_id, command)
                 return None
             if words and not isinstance(exc, HailError):
                 await clock.sleep(WORDS_WAIT_S)
-                error = translate(exc, command, self._feed.words_since(t0_s))
+                error = translate(exc, command, self._feed.words_since(t0_s), param_set)
             raise error from exc
 
     async def _leave_offboard(self) -> None:
@@ -289,7 +290,7 @@ class MavsdkDriver(Driver):
             raise CommandRejected(Reason.VEHICLE_REJECTED, f"takeoff altitude {altitude_m:g} m is not above "
                                   f"home ({home_amsl_m - self.context.frame.origin.alt_m:.2f} m)", "takeoff")
         await self._leave_offboard()
-        await self._call("takeoff", lambda: self._action.set_takeoff_altitude(relative_m))
+        await self._call("takeoff", lambda: self._action.set_takeoff_altitude(relative_m), param_set=True)
         on_ground = not self._feed.in_air
         await self._call("takeoff", self._action.takeoff,
                          effect=lambda: self._feed.mode == "TAKEOFF" or (on_ground and self._feed.in_air))

@@ -44,10 +44,12 @@ def result_name(exc: BaseException) -> str | None:
     return name if isinstance(name, str) else None
 
 
-def translate(exc: BaseException, command: str, vehicle_words: str = "") -> HailError:
+def translate(exc: BaseException, command: str, vehicle_words: str = "", param_set: bool = False) -> HailError:
     """One MAVSDK exception as the HAIL error a caller should see.
 
     ``vehicle_words`` (the vehicle's STATUSTEXT around the refusal) goes into the detail.
+    ``param_set``: the call set a parameter whose value the driver already checked, so MAVSDK's
+    ``PARAMETER_ERROR`` means the parameter exchange went unanswered (a lossy or lost link).
     """
     if isinstance(exc, HailError):
         return exc
@@ -57,6 +59,8 @@ def translate(exc: BaseException, command: str, vehicle_words: str = "") -> Hail
         detail = f"{detail}: {vehicle_words}"
     if name in _LINK:
         return LinkError(f"{command}: {detail}")
+    if param_set and name == "PARAMETER_ERROR":
+        return LinkError(f"{command}: parameter set unanswered ({detail})")
     if name in _UNSUPPORTED:
         return CommandRejected(Reason.UNSUPPORTED, detail, command)
     if name in _INVALID:
