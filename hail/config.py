@@ -100,6 +100,8 @@ class LimitsConfig(_Model):
 
 class ReadinessConfig(_Model):
     max_telemetry_age_s: float = Field(default=1.0, gt=0)
+    # a NOT_READY flag (position unknown, not armed, not airborne) must stay bad this long to close the gate
+    hold_off_s: float = Field(default=0.5, ge=0, le=60)
 
 
 class CommsConfig(_Model):
