@@ -40,6 +40,10 @@ def _pieces_inside(a, b, poly) -> bool:
                for s0, s1 in zip(ts, ts[1:]))
 
 
+def _side(det: float, tol: float) -> int:
+    return 0 if abs(det) <= tol else (1 if det > 0 else -1)
+
+
 @dataclass(frozen=True)
 class Geofence:
     """A horizontal polygon (local ENU metres) and an altitude band (local up, metres)."""
@@ -110,18 +114,29 @@ class Geofence:
         """A convex fence holds every straight path between two points it holds."""
         return geometry.is_convex(self.polygon)
 
+    @functools.cached_property
+    def _tol_m(self) -> float:
+        """Distances below this count as zero: a point this close to an edge is on it (as for ``contains``)."""
+        xs, ys = [p[0] for p in self.polygon], [p[1] for p in self.polygon]
+        return geometry.EPS * max(1.0, max(xs) - min(xs), max(ys) - min(ys))
+
     def _path_crosses_boundary(self, a, b) -> bool:
         if self.convex:  # callers have checked both ends are inside
             return False
         poly = self.polygon
         n = len(poly)
+        tol = self._tol_m
+        ab_tol = tol * math.hypot(b[0] - a[0], b[1] - a[1])
         touches = False
         for i in range(n):
             c, d = poly[i], poly[(i + 1) % n]
-            o12 = _orient(a, b, c) * _orient(a, b, d)
+            # Sides within the tolerance are "on the line": a target on an edge (say, beside a vertex in
+            # the middle of a straight edge) must not cross that edge by a rounding error.
+            o12 = _side(_orient(a, b, c), ab_tol) * _side(_orient(a, b, d), ab_tol)
             if o12 > 0:
                 continue  # the edge lies on one side of the path
-            o34 = _orient(c, d, a) * _orient(c, d, b)
+            cd_tol = tol * math.hypot(d[0] - c[0], d[1] - c[1])
+            o34 = _side(_orient(c, d, a), cd_tol) * _side(_orient(c, d, b), cd_tol)
             if o34 > 0:
                 continue
             if o12 < 0 and o34 < 0:

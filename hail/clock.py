@@ -2,6 +2,9 @@
 
 On the virtual-time loop these calls follow virtual time; on the ordinary loop
 they follow the monotonic wall clock. Algorithms never call ``time.*``.
+A duration that is not a number, or NaN, is ``CommandRejected(INVALID)``: on a
+virtual-time loop a NaN timer would corrupt the order of every timer after it. A
+negative sleep returns at once; a timeout of None or infinity waits forever.
 ``now()`` counts seconds from the run's epoch (set by the runner; 0 otherwise
 for virtual loops, the loop's raw time for real ones).
 """
@@ -9,8 +12,10 @@ for virtual loops, the loop's raw time for real ones).
 from __future__ import annotations
 
 import asyncio
+import math
 
-from .errors import WaitTimeout
+from .commands import as_number, as_timeout
+from .errors import CommandRejected, Reason, WaitTimeout
 
 _EPOCH_ATTR = "_hail_epoch_s"  # kept on the loop object itself: read on every now()
 
@@ -27,13 +32,22 @@ def now() -> float:
     return loop.time() - getattr(loop, _EPOCH_ATTR, 0.0)
 
 
+def _finite(value, name: str, command: str) -> float:
+    if type(value) is float and -1e300 < value < 1e300:  # the common case, checked cheaply
+        return value
+    v = as_number(value, name, command)
+    if not math.isfinite(v):
+        raise CommandRejected(Reason.INVALID, f"{name} must be a finite number, got {v!r}", command)
+    return v
+
+
 async def sleep(seconds: float) -> None:
-    await asyncio.sleep(max(0.0, seconds))
+    await asyncio.sleep(max(0.0, _finite(seconds, "seconds", "sleep")))
 
 
 async def sleep_until(t_s: float) -> None:
     """Sleep until ``now()`` reaches ``t_s``."""
-    await asyncio.sleep(max(0.0, t_s - now()))
+    await asyncio.sleep(max(0.0, _finite(t_s, "t_s", "sleep_until") - now()))
 
 
 class timeout:
@@ -43,7 +57,7 @@ class timeout:
     __slots__ = ("_seconds", "_cm")
 
     def __init__(self, seconds: float | None):
-        self._seconds = seconds
+        self._seconds = seconds = as_timeout(seconds, "seconds", "timeout")
         self._cm = asyncio.timeout(seconds)
 
     async def __aenter__(self):
@@ -57,5 +71,11 @@ class timeout:
 
 
 async def wait_for(awaitable, seconds: float | None):
-    async with timeout(seconds):
+    try:
+        limit = timeout(seconds)
+    except CommandRejected:
+        if asyncio.iscoroutine(awaitable):
+            awaitable.close()  # never to run: no "never awaited" warning
+        raise
+    async with limit:
         return await awaitable

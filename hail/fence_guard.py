@@ -1,4 +1,11 @@
-"""The fence guard: a velocity command is stopped (hold) just before it would leave the geofence."""
+"""The fence guard: a velocity command is stopped (hold) before it would take the vehicle out of the geofence.
+
+The guard predicts the motion the shared vehicle model flies for the command: the ramp from
+the current velocity to the commanded one (at the acceleration implied by the driver's
+``stopping_time_s``), then the commanded velocity. A hold at instant t brakes along the
+velocity of that instant to a stop point; the guard holds at the latest instant (less a
+lead) at which both the path so far and that braking path stay inside.
+"""
 
 from __future__ import annotations
 
@@ -6,9 +13,52 @@ import asyncio
 import math
 from typing import Any
 
+from .model.kinematics import plan_velocity
 from .types import Vec3
 
-LEAD_S = 0.2  # hold this long before a velocity command would cross the fence
+LEAD_S = 0.2  # hold this long before the last safe instant (timer and telemetry latency)
+RAMP_SAMPLES = 32  # braking paths checked along a speed ramp
+
+
+def accel_m_s2(driver, speed_m_s: float) -> float | None:
+    """The braking deceleration the driver's ``stopping_time_s`` implies at this speed (None: instant)."""
+    if speed_m_s <= 0:
+        speed_m_s = 1.0
+    t_s = driver.stopping_time_s(speed_m_s)
+    return speed_m_s / t_s if t_s > 0 else None
+
+
+def stop_point(p: Vec3, v: Vec3, accel: float | None) -> Vec3:
+    """Where a vehicle at ``p`` moving at ``v`` comes to rest braking at ``accel`` (straight along v)."""
+    if accel is None:
+        return p
+    return p + v.scale(v.norm() / (2 * accel))
+
+
+def last_safe_hold_s(fence, p0: Vec3, v0: Vec3, v1: Vec3, accel: float | None) -> float:
+    """Seconds from now until the latest instant a hold still stops inside ``fence`` (inf: never
+    needed; 0: hold now), for a vehicle at ``p0`` moving at ``v0`` commanded to ``v1``."""
+    motion = plan_velocity(0.0, p0, v0, v1, accel)
+    ramp_s = motion.end_time_s  # 0 without an acceleration limit
+
+    def safe(t_s: float) -> bool:
+        p, v = motion.state_at(t_s)
+        return fence.contains_path(p, stop_point(p, v, accel))
+
+    if not safe(0.0):
+        return 0.0
+    last = 0.0
+    for k in range(1, RAMP_SAMPLES + 1 if ramp_s > 0 else 1):
+        t_s = ramp_s * k / RAMP_SAMPLES
+        if not safe(t_s):
+            return last
+        last = t_s
+    if v1.norm() == 0:
+        return math.inf
+    # At steady velocity the stop point moves at v1 along one line from the path checked at the
+    # ramp's end: the first boundary it meets ends the safe time.
+    p, v = motion.state_at(ramp_s)
+    return ramp_s + fence.exit_time_s(stop_point(p, v, accel), v1)
 
 
 class FenceGuard:
@@ -27,10 +77,10 @@ class FenceGuard:
         # Dead-reckon from the last sample: periodic telemetry can be up to a period old.
         s = v.state
         here = s.position + s.velocity.scale(s.age_s) if s.age_s > 0 else s.position
-        inside_s = fence.exit_time_s(here, velocity)
-        if math.isfinite(inside_s):
-            lead_s = LEAD_S + 0.5 * v.driver.stopping_time_s(velocity.norm())  # room to brake
-            self._timer = asyncio.get_running_loop().call_later(max(0.0, inside_s - lead_s), self._fire)
+        accel = accel_m_s2(v.driver, max(s.velocity.norm(), velocity.norm()))
+        safe_s = last_safe_hold_s(fence, here, s.velocity, velocity, accel)
+        if math.isfinite(safe_s):
+            self._timer = asyncio.get_running_loop().call_later(max(0.0, safe_s - LEAD_S), self._fire)
 
     def cancel(self) -> None:
         if self._timer is not None:

@@ -14,6 +14,7 @@ from typing import Awaitable, Callable, TypeVar
 
 from . import clock
 from .cancellation import Canceller
+from .commands import as_timeout
 from .errors import AutonomyTimeout, CommandCancelled, CommandRejected, Reason
 from .types import Telemetry
 
@@ -39,6 +40,34 @@ def readiness(tel: Telemetry | None, age_s: float, max_age_s: float) -> tuple[Re
     if not tel.in_air:
         return Reason.NOT_READY, "not airborne"
     return None, ""
+
+
+class HoldOff:
+    """Debounce of the NOT_READY flags: a flag must stay bad for ``hold_off_s`` before it counts.
+
+    A link problem counts at once (the staleness rule has its own age limit); a flag that
+    flips back to good within the hold-off changes nothing.
+    """
+
+    __slots__ = ("hold_off_s", "_since_s")
+
+    def __init__(self, hold_off_s: float):
+        self.hold_off_s = hold_off_s
+        self._since_s: float | None = None  # when the current run of NOT_READY samples began
+
+    def verdict(self, reason: Reason | None, now_s: float) -> float | None:
+        """None: act on ``reason`` now (ready, or a link problem, or bad long enough);
+        else the seconds left before a NOT_READY ``reason`` counts."""
+        if reason is not Reason.NOT_READY:
+            self._since_s = None
+            return None
+        if self._since_s is None:
+            self._since_s = now_s
+        left_s = self._since_s + self.hold_off_s - now_s
+        return left_s if left_s > 0 else None
+
+    def reset(self) -> None:
+        self._since_s = None
 
 
 class Gate:
@@ -119,6 +148,7 @@ class Gate:
 
     async def wait(self, on: bool = True, timeout_s: float | None = None) -> None:
         """Return once Autonomy Mode is ``on``; ``AutonomyTimeout`` after ``timeout_s``."""
+        timeout_s = as_timeout(timeout_s, "timeout_s", "wait_autonomous")
         try:
             async with clock.timeout(timeout_s):
                 while self.on != on:

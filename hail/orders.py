@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from typing import Any, Awaitable, NamedTuple
 
-from .commands import as_positive, as_vec3
+from .commands import MAX_COORD_M, MAX_SPEED_M_S, as_positive, as_vec3
 from .errors import CommandRejected, Reason
 from .types import Vec3
 
@@ -46,10 +46,16 @@ class Orders:
             speed_m_s = self._fastest_allowed(here, target)
             if not math.isfinite(speed_m_s):
                 raise CommandRejected(Reason.INVALID, "speed_m_s is required when no speed limit is set", "goto")
-        speed = as_positive(speed_m_s, "speed_m_s", "goto")
+        speed = as_positive(speed_m_s, "speed_m_s", "goto", limit=self._speed_bound(), unit="m/s")
         self._capable("goto", "goto")
         target, speed = v.bounds.check_goto(here, target, speed)
         return Order("goto", self._goto(target, speed), {"target": list(target), "speed_m_s": speed})
+
+    def _speed_bound(self) -> float:
+        """What an argument may ask for: beyond a configured limit the bounds say SPEED_LIMIT (or clip);
+        without one, beyond the physical bound is INVALID."""
+        limit = self._v.bounds.limits.max_speed_m_s
+        return math.inf if math.isfinite(limit) else MAX_SPEED_M_S
 
     def _fastest_allowed(self, here: Vec3 | None, target: Vec3) -> float:
         """The default goto speed: the speed limit, lowered so that the climb or descent along this
@@ -70,7 +76,11 @@ class Orders:
         v.target = target
 
     def set_velocity(self, velocity) -> Order:
-        vel = as_vec3(velocity, "velocity", "set_velocity")
+        bound = self._speed_bound()
+        vel = as_vec3(velocity, "velocity", "set_velocity", limit=bound, unit="m/s")
+        if vel.norm() > bound:
+            raise CommandRejected(Reason.INVALID, f"velocity speed {vel.norm():g} m/s is beyond the bound of "
+                                  f"{bound:g} m/s", "set_velocity")
         self._capable("set_velocity", "velocity")
         vel = self._v.bounds.check_velocity(vel)
         return Order("set_velocity", self._velocity(vel), {"velocity": list(vel)})
@@ -97,7 +107,7 @@ class Orders:
         v.target = None
 
     def takeoff(self, altitude_m) -> Order:
-        alt = as_positive(altitude_m, "altitude_m", "takeoff")
+        alt = as_positive(altitude_m, "altitude_m", "takeoff", limit=MAX_COORD_M, unit="m")
         self._capable("takeoff", "takeoff")
         fence = self._v.bounds.geofence
         if fence is not None and not fence.altitude_min_m <= alt <= fence.altitude_max_m:

@@ -28,13 +28,13 @@ class Vec3(NamedTuple):
         return Vec3(self.x * k, self.y * k, self.z * k)
 
     def norm(self) -> float:
-        return math.sqrt(self.x * self.x + self.y * self.y + self.z * self.z)
+        return math.hypot(self.x, self.y, self.z)  # no overflow of the squares
 
     def norm_xy(self) -> float:
         return math.hypot(self.x, self.y)
 
     def dist(self, o) -> float:
-        return math.sqrt((self.x - o[0]) ** 2 + (self.y - o[1]) ** 2 + (self.z - o[2]) ** 2)
+        return math.hypot(self.x - o[0], self.y - o[1], self.z - o[2])
 
     def is_finite(self) -> bool:
         return all(math.isfinite(c) for c in self)

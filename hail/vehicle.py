@@ -23,12 +23,12 @@ from . import clock
 from .agent import Command, MobilityAgent
 from .bounds import Bounds
 from .cancellation import Canceller
-from .commands import as_vec3
+from .commands import as_positive, as_timeout, as_vec3
 from .driver import Driver
 from .errors import (ArrivalTimeout, CommandCancelled, CommandRejected, DriverError, HailError, LinkError, Reason,
                      WaitTimeout)
 from .fence_guard import FenceGuard
-from .gate import Gate, readiness
+from .gate import Gate, HoldOff, readiness
 from .orders import Order, Orders
 from .slot import CommandSlot
 from .streams import Broadcast
@@ -50,6 +50,7 @@ class Vehicle:
         bounds: Bounds = Bounds(),
         max_telemetry_age_s: float = 1.0,
         on_event: EventSink | None = None,
+        readiness_hold_off_s: float = 0.5,
     ):
         self.driver = driver
         self.id = driver.vehicle_id
@@ -63,6 +64,8 @@ class Vehicle:
         self.target: Vec3 | None = None  # the accepted goto's target
         self._canceller = Canceller()
         self.gate = Gate(self._canceller, self._gate_changed)
+        self._hold_off = HoldOff(readiness_hold_off_s)  # one flip of a health flag does not close the gate
+        self._hold_off_timer: asyncio.TimerHandle | None = None
         self._slot = CommandSlot(self._canceller)
         self.orders = Orders(self)
         self.fence_guard = FenceGuard(self)
@@ -97,6 +100,8 @@ class Vehicle:
         self.gate.shut(Reason.LINK_LOST, "vehicle closed")
         if self._watchdog is not None:
             self._watchdog.cancel()
+        if self._hold_off_timer is not None:
+            self._hold_off_timer.cancel()
         self.fence_guard.cancel()
         for task in self._background:
             task.cancel()
@@ -200,15 +205,23 @@ class Vehicle:
                 self.max_telemetry_age_s * 1.001, self._check_readiness
             )
         if self.gate.on:
-            reason, detail = readiness(tel, clock.now() - tel.time_s, self.max_telemetry_age_s)
-            if reason is not None:
-                self._close_gate(reason, detail)
+            self._judge(*readiness(tel, clock.now() - tel.time_s, self.max_telemetry_age_s))
 
     def _check_readiness(self) -> None:
         if self.gate.on:
-            reason, detail = self.readiness()
-            if reason is not None:
-                self._close_gate(reason, detail)
+            self._judge(*self.readiness())
+
+    def _judge(self, reason: Reason | None, detail: str) -> None:
+        """Close the gate for ``reason``, unless it is a NOT_READY flag still within its hold-off:
+        then look again when the hold-off ends."""
+        if self._hold_off_timer is not None:
+            self._hold_off_timer.cancel()
+            self._hold_off_timer = None
+        left_s = self._hold_off.verdict(reason, clock.now())
+        if left_s is not None:
+            self._hold_off_timer = asyncio.get_running_loop().call_later(left_s, self._check_readiness)
+        elif reason is not None:
+            self._close_gate(reason, detail)
 
     # -- the gate --------------------------------------------------------------
     def set_autonomy(self, on: bool) -> None:
@@ -220,6 +233,7 @@ class Vehicle:
         if reason is not None:
             self._log_command("operator", "set_autonomy", False, reason, detail)
             raise CommandRejected(reason, detail, "set_autonomy")
+        self._hold_off.reset()
         self.gate.open()
 
     def end_autonomy(self, detail: str) -> None:
@@ -237,6 +251,7 @@ class Vehicle:
     def _close_gate(self, cause: Reason, detail: str, hold: bool = True) -> None:
         if not self.gate.on:
             return
+        self._hold_off.reset()
         if hold:  # first, so that the hold goes out before cancelled algorithm code resumes
             self._hold_in_background(f"gate closed: {detail}", cancel_running=False)
         self.gate.close(cause, detail)  # cancels the pending commands, with the gate's cause
@@ -376,6 +391,8 @@ class Vehicle:
 
     async def arrived(self, target=None, tolerance_m: float = 0.5, timeout_s: float | None = None) -> State:
         goal = as_vec3(target, "target", "arrived") if target is not None else self.target
+        tolerance_m = as_positive(tolerance_m, "tolerance_m", "arrived", allow_zero=True)
+        timeout_s = as_timeout(timeout_s, "timeout_s", "arrived")
         if goal is None:
             raise CommandRejected(Reason.INVALID, "no target to arrive at", "arrived")
         try:

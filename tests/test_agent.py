@@ -284,6 +284,89 @@ async def test_argument_errors_are_invalid_never_a_raw_exception():
     await v.close()
 
 
+BAD_VECTORS = [{0: 1, 1: 2, 2: 3}, {1.0, 2.0, 3.0}, "xyz", None, (1e200, 0, 10), (0, 0, 1e8), (math.inf, 0, 0)]
+
+
+@pytest.mark.parametrize("path", ["algorithm", "operator"])
+async def test_unusable_vectors_are_invalid_on_both_paths(path):
+    """A dict or set is no 3-vector (its order is not x, y, z); beyond 1e7 m is no place."""
+    mock, v, _ = mock_vehicle(bounds=Bounds())  # no fence, no speed limit
+    await fly(v)
+    goto = v.agent.goto if path == "algorithm" else v.goto
+    for p in BAD_VECTORS:
+        with pytest.raises(CommandRejected) as info:
+            await goto(p, 1)
+        assert info.value.reason is Reason.INVALID and info.value.detail, p
+    assert [c.command for c in mock.calls] == ["arm", "takeoff"]
+    await v.close()
+
+
+@pytest.mark.parametrize("path", ["algorithm", "operator"])
+async def test_absurd_speeds_are_invalid_without_a_speed_limit(path):
+    mock, v, _ = mock_vehicle(bounds=Bounds())
+    await fly(v)
+    target = v.agent if path == "algorithm" else v
+    for vel in [(1e308, 1e308, 0), (800, 800, 0), (0, 0, -1e4)]:
+        with pytest.raises(CommandRejected) as info:
+            await target.set_velocity(vel)
+        assert info.value.reason is Reason.INVALID and "bound" in info.value.detail, vel
+    with pytest.raises(CommandRejected) as info:
+        await target.goto((10, 0, 10), 1e9)
+    assert info.value.reason is Reason.INVALID
+    with pytest.raises(CommandRejected) as info:
+        await target.takeoff(1e200)
+    assert info.value.reason is Reason.INVALID
+    assert [c.command for c in mock.calls] == ["arm", "takeoff"]
+    await target.set_velocity((600, 0, 0))  # within the bound
+    assert v.state.position.is_finite()
+    await v.close()
+
+
+def test_norms_do_not_overflow():
+    assert Vec3(1e200, 0, 0).norm() == 1e200
+    assert Vec3(1e200, 0, 0).dist((0, 0, 0)) == 1e200
+    assert Vec3(3e200, 4e200, 0).dist((0, 0, 0)) == pytest.approx(5e200)
+
+
+@pytest.mark.parametrize("kwargs", [{"timeout_s": math.nan}, {"timeout_s": -1}, {"timeout_s": "3"},
+                                    {"tolerance_m": math.nan}, {"tolerance_m": -0.5}, {"tolerance_m": None},
+                                    {"tolerance_m": math.inf}, {"target": {0: 1, 1: 2, 2: 3}}])
+@pytest.mark.parametrize("path", ["algorithm", "operator"])
+async def test_bad_arrival_arguments_are_invalid(path, kwargs):
+    mock, v, _ = mock_vehicle()
+    await fly(v)
+    await v.agent.goto((5, 0, 10), 2)
+    arrived = v.agent.arrived if path == "algorithm" else v.arrived
+    with pytest.raises(CommandRejected) as info:
+        await arrived(**kwargs)
+    assert info.value.reason is Reason.INVALID and info.value.detail
+    await v.close()
+
+
+@pytest.mark.parametrize("bad", [math.nan, -1.0, "1", None])
+async def test_bad_timeouts_and_sleeps_are_invalid(bad):
+    mock, v, _ = mock_vehicle()
+    await fly(v)
+    async def timed():
+        async with clock.timeout(bad):
+            pass
+
+    calls = [lambda: v.agent.wait_autonomous(bad), lambda: v.wait_autonomy(True, bad),
+             lambda: clock.wait_for(asyncio.sleep(0), bad), timed]
+    for call in calls if bad is not None else []:  # None is "forever" for a timeout, but no duration to sleep
+        with pytest.raises(CommandRejected) as info:
+            await call()
+        assert info.value.reason is Reason.INVALID
+    for sleep in (clock.sleep, clock.sleep_until):
+        if bad == -1.0:
+            await sleep(bad)  # in the past: returns at once
+            continue
+        with pytest.raises(CommandRejected) as info:
+            await sleep(bad)
+        assert info.value.reason is Reason.INVALID
+    await v.close()
+
+
 async def test_invalid_is_reported_before_unsupported():
     mock, v, _ = mock_vehicle(unsupported=["velocity", "goto"])
     await fly(v)
@@ -352,6 +435,39 @@ async def test_fence_guard_keeps_a_simulated_vehicle_inside(accel):
     # and not absurdly early: within braking distance plus the guard's lead of the edge
     braking_m = 25 / (2 * accel) if accel else 0.0
     assert positions[-1].x >= 50 - braking_m - 1.0 - 0.05
+    await v.close()
+
+
+async def test_fence_guard_counts_the_braking_from_the_current_velocity():
+    """Slowing from 4 to 0.5 m/s at 1 m/s2 takes 3.5 s and 7.9 m: the guard must plan with the
+    speed the vehicle has, not only the one commanded."""
+    v = sim_vehicle(start=(0.0, 0.0, 10.0), max_accel_m_s2=1.0)
+    await v.connect()
+    v.set_autonomy(True)
+    await v.agent.set_velocity((4, 0, 0))
+    await clock.sleep(10)
+    await v.agent.set_velocity((0.5, 0, 0))
+    xs = []
+    for _ in range(3000):
+        await clock.sleep(0.01)
+        xs.append(v.state.position.x)
+    assert max(xs) <= 50.0
+    assert v.state.velocity == Vec3()
+    await v.close()
+
+
+async def test_fence_guard_counts_the_braking_of_a_descent():
+    v = sim_vehicle(start=(0.0, 0.0, 29.0), bounds=Bounds(Limits(), Geofence(SQUARE, 5, 30)), max_accel_m_s2=1.0)
+    await v.connect()
+    v.set_autonomy(True)
+    await v.agent.set_velocity((0, 0, -4))
+    await clock.sleep(3.5)
+    await v.agent.set_velocity((0, 0, -0.5))
+    zs = []
+    for _ in range(4000):
+        await clock.sleep(0.01)
+        zs.append(v.state.position.z)
+    assert min(zs) >= 5.0
     await v.close()
 
 
@@ -511,4 +627,48 @@ async def test_every_wait_an_algorithm_can_time_out_on_raises_a_hail_error():
         await clock.wait_for(clock.sleep(10), 0.5)
     with pytest.raises(WaitTimeout):  # and a vehicle state that never comes
         await v.wait_until(lambda s: s.in_air, 1.0)
+    await v.close()
+
+
+# -- readiness hold-off ----------------------------------------------------------------------------
+
+async def test_one_bad_health_sample_does_not_close_the_gate():
+    mock, v, events = mock_vehicle(telemetry_period_s=0.1)
+    await fly(v)
+    mock.options.position_known = False
+    await clock.sleep(0.25)  # two samples with the position unknown, less than the 0.5 s hold-off
+    mock.options.position_known = True
+    await clock.sleep(2)
+    assert v.autonomy
+    assert not [e for _, kind, e in events if kind == "event" and e["event"] == "autonomy_off"]
+    await v.close()
+
+
+@pytest.mark.parametrize("flag", ["position_known", "armed"])
+async def test_a_persistent_bad_flag_closes_the_gate_at_the_hold_off(flag):
+    mock, v, events = mock_vehicle(telemetry_period_s=0.1)
+    await fly(v)
+    if flag == "armed":
+        mock._flight.armed = False  # the vehicle reports itself disarmed (in the air: a fault)
+    else:
+        mock.options.position_known = False
+    t_bad = None
+    while v.autonomy:
+        await clock.sleep(0.01)
+        if t_bad is None and not v.state.ready:
+            t_bad = v.telemetry.time_s  # the first bad sample
+    offs = [(t, e) for t, kind, e in events if kind == "event" and e["event"] == "autonomy_off"]
+    assert len(offs) == 1 and offs[0][1]["detail"].startswith("NOT_READY")
+    assert offs[0][0] == pytest.approx(t_bad + 0.5)
+    await v.close()
+
+
+async def test_link_staleness_has_no_hold_off():
+    mock, v, events = mock_vehicle(telemetry_period_s=0.1)
+    await fly(v)
+    mock.drop_link()
+    t_drop = clock.now()
+    while v.autonomy:
+        await clock.sleep(0.01)
+    assert clock.now() - t_drop <= 1.0 + 0.1 + 0.02  # the age limit and one period, no extra hold-off
     await v.close()

@@ -313,7 +313,7 @@ def test_an_accepted_goto_never_climbs_faster_than_the_limit(a, b, speed):
             continue
         distance = Vec3(*a).dist(target)
         if distance > 0:
-            assert out * abs(target.z - a[2]) / distance <= limit * (1 + 1e-9)
+            assert out * (abs(target.z - a[2]) / distance) <= limit * (1 + 1e-9)  # no denormal product
             assert out <= 8.0
 
 
@@ -364,3 +364,16 @@ def test_convex_fast_path_and_general_path_agree():
     for x in range(-12, 13):
         for y in range(-12, 13):
             assert hexagon.contains((x, y, 0)) == contains(hexagon.polygon, (x, y)), (x, y)
+
+
+def test_a_target_on_an_edge_beside_a_vertex_in_its_middle_is_reachable():
+    """The middle vertex was rounded onto its edge; the target is on the edge within the tolerance
+    (4e-13 m outside it, exactly): the path to it does not leave the fence."""
+    poly = ((-4496.340913883152, -9877.473215437163), (-4496.340915375296, -9877.473204166563),
+            (-4496.369425006694, -9877.257862602097), (-4496.590804233511, -9878.157617972158),
+            (-4496.5039956324645, -9878.043734904302))
+    fence = Geofence(poly, 0, 30)
+    origin, target = (-4496.451284688956, -9877.733107728931, 10), (-4496.363413928931, -9877.303266026347, 10)
+    assert fence.contains(target)
+    assert fence.contains_path(origin, target)
+    Bounds(Limits(), fence).check_goto(Vec3(*origin), Vec3(*target), 1.0)

@@ -37,6 +37,7 @@ from hail import (
     run_virtual,
 )
 from hail.testing import MockDriver
+from hail.commands import MAX_COORD_M
 
 SQUARE = ((-50.0, -50.0), (50.0, -50.0), (50.0, 50.0), (-50.0, 50.0))
 BOUNDS = Bounds(Limits(max_speed_m_s=5), Geofence(SQUARE, 0, 30))
@@ -88,7 +89,9 @@ def point_outside(draw):
         comps[2] = -draw(st.floats(5, 1e300))  # below the band
     else:
         comps[axis] = draw(sign) * draw(far) if axis < 2 else draw(st.floats(35, 1e300) | st.integers(35, 10**6))
-    return draw(vec_container(tuple(comps))), FENCE, Vec3(*map(float, comps))
+    # beyond the SDK's hard bound on coordinates it is not a place at all (INVALID), fence or not
+    cls = INVALID if any(abs(c) > MAX_COORD_M for c in comps) else FENCE
+    return draw(vec_container(tuple(comps))), cls, Vec3(*map(float, comps))
 
 
 @st.composite
@@ -133,7 +136,8 @@ velocities = st.one_of(velocity_ok(), velocity_ok(), velocity_ok(), velocity_abo
 
 altitudes = st.one_of(
     _tagged(st.floats(0.5, 30) | st.integers(1, 30), OK, float),
-    _tagged(st.floats(30, 1e300, exclude_min=True) | st.integers(31, 10**6), FENCE, float),
+    (st.floats(30, 1e300, exclude_min=True) | st.integers(31, 10**6)).map(
+        lambda v: (v, INVALID if v > MAX_COORD_M else FENCE, float(v))),
     _tagged(bad_number | st.sampled_from([0, 0.0, -1, -10.0]), INVALID, lambda v: None),
 )
 
@@ -254,7 +258,9 @@ class Harness:
     def __init__(self, unsupported: frozenset):
         self.mock = MockDriver.create("p1", unsupported=sorted(unsupported))
         self.events: list[dict] = []
-        self.vehicle = Vehicle(self.mock, bounds=BOUNDS, max_telemetry_age_s=MAX_AGE_S, on_event=self._on_event)
+        # no readiness hold-off: the reference model closes the gate on the first bad sample
+        self.vehicle = Vehicle(self.mock, bounds=BOUNDS, max_telemetry_age_s=MAX_AGE_S, on_event=self._on_event,
+                               readiness_hold_off_s=0.0)
         self.model = Model(unsupported)
         self.outcomes: list[Reason | None] = []  # every step's outcome (None: accepted or no command)
 
@@ -396,6 +402,8 @@ class Harness:
                 m.autonomy = False  # the takeoff takes over
                 exp = Expect(None, [("arm", ()), ("takeoff", (10.0,))])
                 if await attempt(v.arm()) and await attempt(v.takeoff(10.0)):
+                    # at altitude, as at the start: a descent commanded next must not reach the ground
+                    await v.wait_until(lambda s: s.position.z >= 10.0 - 1e-6, 30.0)
                     await clock.sleep(SYNC_S)
                     m.airborne = True
                     m.position_known_seen = m.position_known
@@ -890,7 +898,8 @@ def counting_vehicle(lag_s: float, late: bool) -> tuple[CountingMock, Vehicle]:
         if kind == "event" and rec["event"] in ("autonomy_on", "autonomy_off"):
             mock.sequence.append(("gate", rec["event"]))
 
-    return mock, Vehicle(mock, bounds=BOUNDS, max_telemetry_age_s=MAX_AGE_S, on_event=on_event)
+    return mock, Vehicle(mock, bounds=BOUNDS, max_telemetry_age_s=MAX_AGE_S, on_event=on_event,
+                         readiness_hold_off_s=0.0)
 
 
 async def test_a_command_that_takes_effect_after_its_cancellation_is_followed_by_the_hold():
