@@ -29,6 +29,7 @@ Point3 = tuple[float, float, float]
 
 # Upper bounds on values that would make a run absurd (documented in the README).
 MAX_COORD_M = 1e7  # local coordinates: 10,000 km about the origin
+MIN_DURATION_S = 1.0
 MAX_DURATION_S = 1e7  # about 116 days
 MAX_WAIT_S = 86_400.0  # timeouts, delays and staggers: one day
 MAX_SEED = 2**63 - 1
@@ -175,7 +176,8 @@ class LogConfig(_Model):
 
 
 class RunConfig(_Model):
-    duration_s: float = Field(gt=0, le=MAX_DURATION_S)
+    # at least a second: the progress display ticks duration_s / 200 apart on the run's clock
+    duration_s: float = Field(ge=MIN_DURATION_S, le=MAX_DURATION_S)
     seed: int = Field(default=0, ge=0, le=MAX_SEED)
     clock: Literal["auto", "virtual", "real"] = "auto"
     autonomy: Literal["when_ready", "manual"] = "when_ready"

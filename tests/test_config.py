@@ -81,8 +81,8 @@ def test_wrong_type_of_a_section(base):
 
 
 @pytest.mark.parametrize("key, value, path, expectation", [
-    (("run", "duration_s"), -5, "run.duration_s", "greater than 0"),
-    (("run", "duration_s"), 0, "run.duration_s", "greater than 0"),
+    (("run", "duration_s"), -5, "run.duration_s", "greater than or equal to 1"),
+    (("run", "duration_s"), 0, "run.duration_s", "greater than or equal to 1"),
     (("world", "origin", "lat_deg"), 100, "world.origin.lat_deg", "less than or equal to 90"),
     (("world", "origin", "lon_deg"), -181, "world.origin.lon_deg", "greater than or equal to -180"),
     (("world", "limits", "max_speed_m_s"), 0, "world.limits.max_speed_m_s", "greater than 0"),
@@ -544,6 +544,7 @@ def test_merge_keys_and_small_aliases_still_work(tmp_path):
     (lambda d: d["run"]["launch"].update(altitude_m=29.0), "run.launch.altitude_m", "altitude band"),
     (lambda d: d["run"]["launch"].update(altitude_m=40.0), "run.launch.altitude_m", "altitude band"),
     (lambda d: d["run"].update(duration_s=math.inf), "run.duration_s", "less than or equal to 10000000"),
+    (lambda d: d["run"].update(duration_s=1e-300), "run.duration_s", "greater than or equal to 1"),
     (lambda d: d["run"]["launch"].update(stagger_s=1e300), "run.launch.stagger_s", "less than or equal to 86400"),
     (lambda d: d["run"].update(seed=-1), "run.seed", "greater than or equal to 0"),
     (lambda d: d["run"].update(seed=2**64), "run.seed", "less than or equal to"),
@@ -594,6 +595,8 @@ STIGMERGY = ROOT / "examples" / "stigmergy.yaml"
     (lambda d: d["algorithm"]["params"].update(arrival_tolerance_m=4.0), "arrival_tolerance_m (4) must be below"),
     (lambda d: d["algorithm"]["params"].update(s_max=0.6), "s_max (0.6) is above world.limits.max_speed_m_s"),
     (lambda d: d["ground_nodes"][1].update(position=[0, 0, 0]), "simple polygon"),
+    (lambda d: d.pop("ground_nodes"), "stigmergy needs ground_nodes"),
+    (lambda d: d.update(ground_nodes=d["ground_nodes"][:1]), "at least three (got 1)"),
     (lambda d: d["algorithm"]["params"].update(initial_speeds=[0.2]), "initial_speeds has 1 entries for 2"),
     (lambda d: d["algorithm"]["params"].update(initial_speeds=[0.2, 9]), "initial_speeds must lie in"),
 ])

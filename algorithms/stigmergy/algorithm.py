@@ -51,7 +51,7 @@ class StigmergyParams(BaseModel):
             raise ValueError(f"s_max ({self.s_max:g}) is above world.limits.max_speed_m_s ({limits.max_speed_m_s:g})")
         users = [tuple(node.position[:2]) for node in cfg.ground_nodes]
         if len(users) < 2:
-            return self  # the run says what is missing
+            raise ValueError(f"stigmergy needs ground_nodes, the users' polygon: at least three (got {len(users)})")
         problem = geometry.polygon_problem(users) if len(users) >= 3 else None
         if problem:
             raise ValueError(f"the ground_nodes, in order, must form a simple polygon: it {problem}")

@@ -143,7 +143,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="users on a square of side L (default 6)")
     g.add_argument("--polygon", type=parse_polygon, metavar="\"x,y;x,y;...\"",
                    help="users on a convex polygon, traversed in the given order")
-    p.add_argument("--duration", type=bounded_float(LIMITS["duration"]),
+    p.add_argument("--duration", type=_number(float, 1, maximum=LIMITS["duration"]),
                    help="run length (steps or seconds; default 900)")
     p.add_argument("--runs", type=bounded_int(LIMITS["runs"]), help="number of runs (default 100)")
     p.add_argument("--seed", type=_number(int, 0, maximum=MAX_SEED - LIMITS["runs"]),
