@@ -429,3 +429,33 @@ async def test_forward_relays_the_vehicle_to_a_ground_station_and_its_requests_b
             assert value is not None and value.param_type == mav.MAV_PARAM_TYPE_REAL32
     finally:
         gcs.close()
+
+
+def test_a_udpin_port_another_process_holds_is_refused_naming_the_port():
+    import subprocess
+    import sys
+
+    from hail_drivers.mavsdk.connection import Connection
+
+    port = free_port_range(1)
+    # another process holding the port the way MAVSDK does (with address reuse)
+    holder = subprocess.Popen([sys.executable, "-c", (
+        "import socket, sys; s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM); "
+        "s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1); "
+        f"s.bind(('127.0.0.1', {port})); print('bound', flush=True); sys.stdin.read()")],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "bound"
+        conn = Connection(f"udpin://127.0.0.1:{port}")
+
+        async def open_it():
+            try:
+                await conn.open(20.0)
+            finally:
+                await conn.aclose()
+
+        with pytest.raises(LinkError, match=f"port {port} is already in use"):
+            asyncio.run(open_it())
+    finally:
+        holder.stdin.close()
+        holder.wait(10)

@@ -8,7 +8,9 @@ of one vehicle are never taken for another's.
 from __future__ import annotations
 
 import asyncio
+import errno
 import logging
+import socket
 import re
 from concurrent.futures import ThreadPoolExecutor
 
@@ -44,6 +46,28 @@ def parse_url(address: str | None) -> str:
     if not ok:
         raise ConfigError("address", f"malformed connection '{address}'", address, _FORMS)
     return address
+
+
+def check_udpin_free(url: str) -> None:
+    """Refuse a ``udpin://HOST:PORT`` that another process already holds: MAVSDK binds it with
+    address reuse, and two processes on one port would silently share (and steal) its vehicles.
+    A plain bind, without SO_REUSEADDR/SO_REUSEPORT, fails while anyone else holds the port."""
+    if not url.startswith("udpin://"):
+        return
+    host, _, port = url[len("udpin://"):].rpartition(":")
+    try:
+        port_number = int(port)
+    except ValueError:
+        return  # MAVSDK reports a malformed URL itself
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        probe.bind((host or "0.0.0.0", port_number))
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
+            raise LinkError(f"{url}: UDP port {port_number} is already in use by another process "
+                            "(another hail run or ground station on the same port?)") from None
+    finally:
+        probe.close()
 
 
 def route_mavsdk_log() -> None:
@@ -103,6 +127,11 @@ class Connection:
         sdk = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
         forwarding = ForwardingOption.ON if self.forward_url else ForwardingOption.OFF
         for url in filter(None, (self.url, self.forward_url)):
+            try:
+                check_udpin_free(url)
+            except LinkError:
+                sdk.destroy()
+                raise
             try:
                 await sdk.add_any_connection(url, forwarding)
             except Exception as exc:  # MavsdkConnectionError: port in use, no such device, bad URL
