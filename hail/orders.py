@@ -13,7 +13,13 @@ from typing import Any, Awaitable, NamedTuple
 
 from .commands import MAX_COORD_M, MAX_SPEED_M_S, as_positive, as_vec3
 from .errors import CommandRejected, Reason
+from .fence_guard import accel_m_s2
+from .model.kinematics import plan_goto
 from .types import Vec3
+
+
+def _fmt(p) -> str:
+    return "(" + ", ".join(f"{c:.2f}" for c in p) + ")"
 
 
 class Order(NamedTuple):
@@ -49,7 +55,33 @@ class Orders:
         speed = as_positive(speed_m_s, "speed_m_s", "goto", limit=self._speed_bound(), unit="m/s")
         self._capable("goto", "goto")
         target, speed = v.bounds.check_goto(here, target, speed)
+        self._check_flown_path(here, target, speed)
         return Order("goto", self._goto(target, speed), {"target": list(target), "speed_m_s": speed})
+
+    def _check_flown_path(self, here: Vec3 | None, target: Vec3, speed: float) -> None:
+        """Reject a goto whose braking would carry the vehicle out of the fence.
+
+        A vehicle too fast to stop within the straight line brakes past the target first (the
+        shared model flies it so, as a real one would). We reject rather than bend the model's
+        path: a path that stays on the line is what the bounds check approved, and a curve
+        the model invented would be no more like what a real autopilot flies.
+        """
+        v = self._v
+        fence = v.bounds.geofence
+        if fence is None or here is None:
+            return
+        velocity = v.state.velocity
+        accel = accel_m_s2(v.driver, max(velocity.norm(), speed))
+        if accel is None or velocity.norm() == 0:
+            return
+        motion = plan_goto(0.0, here, velocity, target, speed, accel)
+        points = [seg.p0 for seg in motion.segments] + [target]
+        for a, b in zip(points, points[1:]):
+            if not fence.contains_path(a, b):
+                far = max(points, key=lambda p: p.dist(target))
+                raise CommandRejected(
+                    Reason.OUT_OF_BOUNDS, f"path to {_fmt(target)} leaves the geofence: braking from "
+                    f"{velocity.norm():.2f} m/s carries the vehicle to {_fmt(far)}", "goto")
 
     def _speed_bound(self) -> float:
         """What an argument may ask for: beyond a configured limit the bounds say SPEED_LIMIT (or clip);

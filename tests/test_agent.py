@@ -672,3 +672,25 @@ async def test_link_staleness_has_no_hold_off():
         await clock.sleep(0.01)
     assert clock.now() - t_drop <= 1.0 + 0.1 + 0.02  # the age limit and one period, no extra hold-off
     await v.close()
+
+
+async def test_a_goto_whose_braking_leaves_the_fence_is_rejected():
+    """East at 5 m/s in a corridor |y| <= 3: a goto 1 m ahead and 1 m north would brake past
+    the target out of the corridor, so it is refused, saying why; a far one is accepted."""
+    corridor = Geofence(((-100.0, -3.0), (400.0, -3.0), (400.0, 3.0), (-100.0, 3.0)), 0, 30)
+    v = sim_vehicle(start=(0.0, 0.0, 10.0), bounds=Bounds(Limits(), corridor), max_accel_m_s2=1.0)
+    await v.connect()
+    v.set_autonomy(True)
+    await v.agent.set_velocity((5, 0, 0))
+    await clock.sleep(6)
+    x = v.state.position.x
+    with pytest.raises(CommandRejected) as info:
+        await v.agent.goto((x + 1, 1, 10), 1.0)
+    assert info.value.reason is Reason.OUT_OF_BOUNDS and "braking" in info.value.detail
+    await v.agent.goto((x + 60, 1, 10), 1.0)
+    ys = []
+    for _ in range(3000):
+        await clock.sleep(0.01)
+        ys.append(v.state.position.y)
+    assert max(map(abs, ys)) <= 3.0
+    await v.close()
