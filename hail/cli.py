@@ -123,7 +123,7 @@ def cmd_run(args) -> int:
     _print_summary(result, cfg)
     if result.stopped_by == "interrupt":
         return 130
-    return 1 if result.stopped_by == "error" else 0
+    return 1 if result.stopped_by == "error" or result.error else 0  # a lost log file fails the run too
 
 
 def _plugin_command(group: str, key: str):

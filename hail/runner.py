@@ -208,6 +208,8 @@ async def run_async(config: Config | Run, *, log_dir: str | Path | None = None, 
             if log is not None:
                 stop_logging()
                 log.close()
+                if log.error and not result.error:  # the run went on; the user must still learn of it
+                    result.error = f"run log: {log.error}"
             result.wall_time_s = time.perf_counter() - wall0
     if cancelled_from_outside:
         raise asyncio.CancelledError

@@ -512,6 +512,7 @@ def test_a_run_survives_its_log_failing(tmp_path, monkeypatch):
     assert result.stopped_by == "duration" and result.run_time_s == pytest.approx(120)
     assert all(v["accepted"] > 0 for v in result.vehicles.values())
     assert read_jsonl(tmp_path / "commands.jsonl")  # the other kinds were written in full
+    assert result.error.startswith("run log: writing ") and "states.jsonl" in result.error  # and it is said
 
 
 def test_each_run_gets_its_own_folder(tmp_path):
