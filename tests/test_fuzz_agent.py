@@ -15,7 +15,16 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hail import Bounds, CommandRejected, Geofence, Limits, Vehicle, WaitTimeout, clock, run_virtual
+from hail import (
+    Bounds,
+    CommandRejected,
+    Geofence,
+    Limits,
+    Vehicle,
+    WaitTimeout,
+    clock,
+    run_virtual,
+)
 from hail.commands import MAX_COORD_M, MAX_SPEED_M_S
 from hail.testing import MockDriver
 
@@ -53,8 +62,7 @@ def _value(rng: random.Random, depth: int = 0):
 
 
 def _sane(args, bounds: Bounds) -> bool:
-    """Every value that reached the driver is finite and within the bounds."""
-    fence, lim = bounds.geofence, bounds.limits
+    """Every value that reached the driver is a finite float, coordinates within the hard bound."""
     for a in args:
         vals = list(a) if isinstance(a, tuple) and len(a) == 3 else [a]
         if not all(isinstance(x, float) and math.isfinite(x) for x in vals):

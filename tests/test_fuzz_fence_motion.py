@@ -6,12 +6,21 @@ from __future__ import annotations
 
 import random
 
+from hail_drivers.sim import SimDriver
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from hail import Bounds, CommandRejected, Geofence, Limits, Vec3, Vehicle, clock, run_virtual
+from hail import (
+    Bounds,
+    CommandRejected,
+    Geofence,
+    Limits,
+    Vec3,
+    Vehicle,
+    clock,
+    run_virtual,
+)
 from hail.driver import RunContext, VehicleSpec
-from hail_drivers.sim import SimDriver
 
 FENCES = [Geofence(((-50.0, -50.0), (50.0, -50.0), (50.0, 50.0), (-50.0, 50.0)), 2, 30),
           Geofence(((-100.0, -3.0), (300.0, -3.0), (300.0, 3.0), (-100.0, 3.0)), 2, 30),  # a corridor

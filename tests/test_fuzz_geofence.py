@@ -16,9 +16,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 shapely = pytest.importorskip("shapely")
-from shapely.geometry import LineString, Point, Polygon  # noqa: E402
+from shapely.geometry import LineString, Point, Polygon
 
-from hail import Geofence  # noqa: E402
+from hail import Geofence
 
 
 def _polygon(rng: random.Random) -> list[tuple[float, float]]:
