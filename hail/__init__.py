@@ -18,6 +18,7 @@ from .errors import (
     DriverError,
     HailError,
     LinkError,
+    LivelockError,
     PluginNotFound,
     Reason,
     WaitTimeout,
@@ -37,7 +38,7 @@ __version__ = "0.1.0"
 __all__ = [
     "Algorithm", "AlgorithmContext", "ArrivalTimeout", "AutonomyTimeout", "Bounds", "Command",
     "CommandCancelled", "CommandRejected", "Config", "ConfigError", "DeadlockError", "Driver", "DriverError",
-    "Event", "EventStream", "Frame", "Geodetic", "Geofence", "HailError", "Limits", "LinkError",
+    "Event", "EventStream", "Frame", "Geodetic", "Geofence", "HailError", "Limits", "LinkError", "LivelockError",
     "MobilityAgent", "PluginNotFound", "Reason", "Recorder", "Run", "RunContext", "RunResult", "State",
     "Swarm", "Telemetry", "Vec3", "Vehicle", "VehicleSpec", "VirtualTimeLoop", "WaitTimeout", "build_run",
     "clock", "load_config", "parse_config", "run", "run_async", "run_virtual", "together",

@@ -55,7 +55,8 @@ def build_run(config: Config | str | Path) -> Run:
         cls = registry.load_driver(cfg.driver_of(vc), f"vehicles[{i}].driver")
         spec = VehicleSpec(vc.id, cfg.driver_of(vc), vc.address, Vec3(*vc.start) if vc.start else None,
                            cfg.options_of(vc))
-        vehicles.append(Vehicle(cls(spec, drivers), frame, bounds, cfg.world.readiness.max_telemetry_age_s, events))
+        vehicles.append(Vehicle(cls(spec, drivers), frame, bounds, cfg.world.readiness.max_telemetry_age_s, events,
+                                readiness_hold_off_s=cfg.world.readiness.hold_off_s))
     swarm = Swarm(vehicles)
     algo_cls = registry.load_algorithm(cfg.algorithm.name)
     params_model = getattr(algo_cls, "Params", None)

@@ -238,10 +238,15 @@ class Config(_Model):
             if z > fence.altitude_max_m:
                 raise _Broken(f"start altitude {z:g} m is above world.geofence.altitude_max_m "
                               f"({fence.altitude_max_m:g})", "vehicles", i, "start")
-        launch = self.run.launch
-        top_m = launch.altitude_m + launch.separation_m * (len(self.vehicles) - 1)
-        if self.run.autonomy == "when_ready" and not fence.altitude_min_m <= launch.altitude_m or not top_m <= fence.altitude_max_m:
-            raise _Broken(f"the launch layers ({launch.altitude_m:g} to {top_m:g} m) leave the fence's altitude "
+        if self.run.autonomy != "when_ready":
+            return self
+        launch, n = self.run.launch, len(self.vehicles)
+        # The layer each vehicle that takes off climbs to (Swarm.launch_altitudes); a vehicle placed
+        # above the ground starts airborne and keeps its altitude.
+        layers = [launch.altitude_m + launch.separation_m * (n - 1 - k if launch.highest_first else k)
+                  for k, v in enumerate(self.vehicles) if v.start is None or v.start[2] <= 0]
+        if layers and not (fence.altitude_min_m <= min(layers) and max(layers) <= fence.altitude_max_m):
+            raise _Broken(f"the launch layers ({min(layers):g} to {max(layers):g} m) leave the fence's altitude "
                           f"band ({fence.altitude_min_m:g} to {fence.altitude_max_m:g} m)", "run", "launch",
                           "altitude_m")
         return self

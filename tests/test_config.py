@@ -626,3 +626,19 @@ def test_virtual_time_with_a_real_time_driver_is_refused_at_validation(base):
         v["address"] = "udpin://0.0.0.0:14540"
     errors = errors_of(error_of(base))
     assert [e.path for e in errors] == ["run.clock"] and "mavsdk is real-time" in str(errors[0])
+
+
+def test_only_the_vehicles_that_take_off_need_a_launch_layer_inside_the_band():
+    def cfg(starts):
+        return {"world": {"geofence": {"polygon": [[-50, -50], [50, -50], [50, 50], [-50, 50]],
+                                       "altitude_min_m": 0, "altitude_max_m": 20}},
+                "vehicles": [{"id": f"v{i}", "start": s} for i, s in enumerate(starts)],
+                "algorithm": {"name": "patrol", "params": {"waypoints": [[0, 0], [10, 0]], "speed_m_s": 1}},
+                "run": {"duration_s": 10, "launch": {"altitude_m": 10, "separation_m": 2}}}
+
+    # ten airborne vehicles keep their altitudes: layers 10..28 m are never flown
+    parse_config(cfg([[i, 0, 5 + i] for i in range(10)]))
+    # the first vehicle takes off from the ground: it would climb to 28 m, above the band
+    with pytest.raises(ConfigError) as err:
+        parse_config(cfg([[0, 0, 0]] + [[i, 0, 5 + i] for i in range(1, 10)]))
+    assert "the launch layers (28 to 28 m)" in str(err.value) and err.value.path == "run.launch.altitude_m"

@@ -197,3 +197,12 @@ def test_comms_contacts_are_in_the_event_stream_and_the_run_log(tmp_path):
     assert all(r["sender"] in nodes and r["receiver"] in nodes for r in logged)
     replies = [r for r in logged if r["reply_to"] is not None]
     assert replies and {r["reply_to"] for r in replies} <= {r["msg_id"] for r in logged}
+
+
+def test_the_configured_readiness_hold_off_reaches_every_vehicle(algorithms):
+    algorithms("t-hover", Hover)
+    data = {"world": {"geofence": {"polygon": FENCE, "altitude_max_m": 30}, "readiness": {"hold_off_s": 2.5}},
+            "vehicles": [{"id": "a", "start": [0, 0, 0]}, {"id": "b", "start": [3, 0, 0]}],
+            "algorithm": {"name": "t-hover"}, "run": {"duration_s": 10}}
+    built = build_run(hail.parse_config(data))
+    assert [v._hold_off.hold_off_s for v in built.swarm] == [2.5, 2.5]
