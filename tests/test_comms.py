@@ -337,7 +337,8 @@ def test_medium_of_a_configuration():
         "world": {"comms": {"model": "disk", "range_m": 0.2, "association_delay_s": 1.5}},
         "defaults": {"driver": "mock"},
         "vehicles": [{"id": "ferry1", "start": [0, 0, 0]}],
-        "ground_nodes": [{"id": "user1", "position": [0, 0, 0]}, {"id": "user2", "position": [0, 6, 0]}],
+        "ground_nodes": [{"id": "user1", "position": [0, 0, 0]}, {"id": "user2", "position": [0, 6, 0]},
+                         {"id": "user3", "position": [6, 6, 0]}],
         "algorithm": {"name": "stigmergy", "params": {"s_min": 0.1, "s_max": 0.5, "decay_s": 45}},
         "run": {"duration_s": 10},
     })
@@ -354,7 +355,7 @@ def test_medium_of_a_configuration():
     assert isinstance(medium, Medium)
     assert medium.link == DiskLink(0.2, True)
     assert medium.range_m == 0.2 and medium.association_delay_s == 1.5 and not medium.ground_to_ground
-    assert medium.nodes() == ["user1", "user2", "ferry1"]
+    assert medium.nodes() == ["user1", "user2", "user3", "ferry1"]
     assert medium.radio("user1").ground and medium.radio("user2").ground and not medium.radio("ferry1").ground
     assert medium.radio("user2").position() == (0.0, 6.0, 0.0)
     assert medium.can_reach("ferry1", "user2") and not medium.can_reach("ferry1", "user1")

@@ -50,9 +50,9 @@ class StigmergyParams(BaseModel):
         if self.s_max > limits.max_speed_m_s and not limits.clip:
             raise ValueError(f"s_max ({self.s_max:g}) is above world.limits.max_speed_m_s ({limits.max_speed_m_s:g})")
         users = [tuple(node.position[:2]) for node in cfg.ground_nodes]
-        if len(users) < 2:
+        if len(users) < 3:
             raise ValueError(f"stigmergy needs ground_nodes, the users' polygon: at least three (got {len(users)})")
-        problem = geometry.polygon_problem(users) if len(users) >= 3 else None
+        problem = geometry.polygon_problem(users)
         if problem:
             raise ValueError(f"the ground_nodes, in order, must form a simple polygon: it {problem}")
         if self.initial_speeds is not None and len(self.initial_speeds) != len(cfg.vehicles):
