@@ -9,6 +9,9 @@ mapping, the local frame) are tested without a network.
 from __future__ import annotations
 
 import asyncio
+import subprocess
+import sys
+import textwrap
 import time
 from contextlib import asynccontextmanager
 from pathlib import Path
@@ -459,3 +462,23 @@ def test_a_udpin_port_another_process_holds_is_refused_naming_the_port():
     finally:
         holder.stdin.close()
         holder.wait(10)
+
+
+def test_mavsdk_log_lines_reach_python_logging_and_never_stderr():
+    code = textwrap.dedent("""
+        import logging
+        from hail_drivers.mavsdk.connection import route_mavsdk_log
+        route_mavsdk_log()
+        logging.getLogger("mavsdk").warning("Timeout for not-existing command: 176! Ignoring...")
+        seen = []
+        class Keep(logging.Handler):
+            def emit(self, record):
+                seen.append(record.getMessage())
+        logging.getLogger().addHandler(Keep())  # an application that configures logging sees them
+        logging.getLogger("mavsdk").warning("Received ack for not-existing command")
+        print(seen)
+    """)
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""
+    assert proc.stdout.strip() == "['Received ack for not-existing command']"

@@ -71,13 +71,16 @@ def check_udpin_free(url: str) -> None:
 
 
 def route_mavsdk_log() -> None:
-    """MAVSDK's own log lines into Python logging (logger ``mavsdk``) instead of stdout."""
+    """MAVSDK's own log lines into Python logging (logger ``mavsdk``), never to stdout or stderr."""
     global _log_routed
     if _log_routed:
         return
     from mavsdk.logging import log_subscribe
 
     logger = logging.getLogger("mavsdk")
+    # Seen only where the application configures logging: without a handler of its own, Python's
+    # last-resort handler would print MAVSDK's warnings ("Timeout for not-existing command") to stderr.
+    logger.addHandler(logging.NullHandler())
     levels = (logging.DEBUG, logging.INFO, logging.WARNING, logging.ERROR)
 
     def forward(level, message: str, file: str | None, line: int) -> bool:
