@@ -482,3 +482,30 @@ def test_mavsdk_log_lines_reach_python_logging_and_never_stderr():
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""
     assert proc.stdout.strip() == "['Received ack for not-existing command']"
+
+
+@pytest.mark.realtime
+async def test_two_autopilots_on_one_port_as_one_system_are_told_not_merged():
+    """Two emulators sending to one port, both system 1, 50 m apart: MAVSDK merges them; the
+    driver sees the position jump back and forth and refuses to command either."""
+    base = free_port_range(1)
+    common = ["--base-port", str(base), "--count", "1", "--fix-delay", "0.2", *FAST,
+              "--origin=" + ",".join(map(str, ORIGIN))]
+    first = Emulator([*common, "--start", "0,0"], 1)
+    second = Emulator([*common, "--start", "50,0"], 1)
+    context = RunContext(frame=Frame(Geodetic(*ORIGIN)))
+    driver = MavsdkDriver(VehicleSpec("px4-1", "mavsdk", f"udpin://127.0.0.1:{base}", options={"system_id": 1}),
+                          context)
+    try:
+        vehicle = Vehicle(driver)
+        await vehicle.connect(10)
+        s = await vehicle.wait_until(lambda s: driver._feed.duplicate is not None and not s.position_known, 10)
+        assert s.not_ready_reason == "position unknown" and not vehicle.ready
+        with pytest.raises(CommandRejected) as err:
+            await vehicle.arm()
+        assert err.value.reason is Reason.LINK_LOST and "two vehicles answer as one system" in err.value.detail
+        await vehicle.close()
+    finally:
+        await driver.close()
+        await context.close_shared()
+        assert first.stop() == 0 and second.stop() == 0

@@ -193,6 +193,9 @@ class MavsdkDriver(Driver):
     # -- calls -------------------------------------------------------------
     def _check_link(self, command: str) -> None:
         self._link.require_connected(command)  # before connect, after close
+        if self._feed.duplicate is not None:
+            raise LinkError(f"{self.vehicle_id}: {command}: system {self.system_id} on {self.url}: "
+                            f"{self._feed.duplicate}")
         if not self._feed.connected:
             raise LinkError(f"{self.vehicle_id}: {command}: link lost")
 

@@ -27,6 +27,12 @@ NAN3 = Vec3(math.nan, math.nan, math.nan)
 # exactly the same instant, and speed times that skew is the error.
 FIX_MAX_SPEED_M_S = 0.3
 STATUS_TEXTS_KEPT = 32
+# Two autopilots answering as one system id on one link (two SITLs or emulators on one port): MAVSDK
+# merges them, and the position alternates between the two. No multicopter moves this fast, so jumps
+# at this speed, this often, mean two vehicles, not one.
+JUMP_SPEED_M_S = 100.0
+JUMPS_TO_TELL = 3
+JUMP_WINDOW_S = 3.0
 REQUIRED = {"armed", "in_air", "flight_mode", "health"}  # heard before the first sample counts
 
 
@@ -60,6 +66,8 @@ class Feed:
         self._tasks: list[asyncio.Task] = []
         self.heard: set[str] = set()  # subscriptions that have had an item
         self._watchdog: asyncio.TimerHandle | None = None
+        self._jumps: list[float] = []  # times of impossible position jumps, recent ones
+        self.duplicate: str | None = None  # why this link seems to carry two vehicles as one system
 
     # -- lifecycle -------------------------------------------------------------
     def start(self) -> None:
@@ -127,7 +135,8 @@ class Feed:
             time_s=self.position_time_s if math.isfinite(self.position_time_s) else clock.now(),
             position=self.position, velocity=self.velocity, yaw_deg=yaw_ned_to_enu_deg(self.yaw_ned_deg),
             armed=self.armed, in_air=self.in_air, connected=self.connected,
-            position_known=self.health_ok and self.position.is_finite() and self.local.known,
+            position_known=self.health_ok and self.position.is_finite() and self.local.known
+            and self.duplicate is None,
             battery_fraction=self.battery, mode=self.mode, target=self.target)
 
     def emit(self) -> None:
@@ -139,9 +148,22 @@ class Feed:
             return
         now_s = clock.now()
         self._global = (now_s, geo)
-        self.position = self.local.run_frame.to_enu(geo)
+        position = self.local.run_frame.to_enu(geo)
+        self._note_jump(position, now_s)
+        self.position = position
         self.position_time_s = now_s
         self.emit()
+
+    def _note_jump(self, position: Vec3, now_s: float) -> None:
+        if not self.position.is_finite():
+            return
+        jump_m, dt_s = position.dist(self.position), max(now_s - self.position_time_s, 1e-3)
+        if jump_m > 1.0 and jump_m / dt_s > JUMP_SPEED_M_S:
+            self._jumps = [t for t in self._jumps if now_s - t <= JUMP_WINDOW_S] + [now_s]
+            if len(self._jumps) >= JUMPS_TO_TELL and self.duplicate is None:
+                self.duplicate = f"two vehicles answer as one system (its position jumps {jump_m:.1f} m " \
+                                 f"in {dt_s:.2f} s, back and forth): two autopilots on one port?"
+                log.error("%s", self.duplicate)
 
     def _local_position(self, pv) -> None:
         p, v = pv.position, pv.velocity
