@@ -509,3 +509,29 @@ async def test_two_autopilots_on_one_port_as_one_system_are_told_not_merged():
         await driver.close()
         await context.close_shared()
         assert first.stop() == 0 and second.stop() == 0
+
+
+@pytest.mark.realtime
+async def test_on_stop_land_lands_both_emulated_px4s():
+    """The gate's closing hold must not override the land that follows it (PX4 answers in ~0.1 s)."""
+    data = yaml.safe_load((EXAMPLES / "stigmergy.yaml").read_text())
+    o = data["world"]["origin"]
+    starts = [f"{v['start'][0]},{v['start'][1]}" for v in data["vehicles"]]
+    base = free_port_range(2)
+    emu = Emulator(["--base-port", str(base), "--count", "2", "--fix-delay", "0.2", *FAST,
+                    f"--origin={o['lat_deg']},{o['lon_deg']},{o['alt_m']}", "--latency-ms", "50",
+                    "--start", starts[0], "--start", starts[1]], 2)
+    try:
+        cfg = _stigmergy_on_px4(base, 8.0)
+        cfg["run"]["on_stop"] = "land"
+        records: list[dict] = []
+        run = build_run(parse_config(cfg))
+        run.events.listen(lambda kind, rec: records.append(rec) if kind == "command" else None)
+        result = await run_async(run, stop_on_signals=False)
+    finally:
+        assert emu.stop() == 0, emu.stderr
+    assert result.stopped_by == "duration", result.error
+    assert all(v["in_air"] is False for v in result.vehicles.values()), result.vehicles
+    for ferry in ("ferry1", "ferry2"):
+        last = [r for r in records if r["vehicle"] == ferry and r["accepted"]][-1]
+        assert last["command"] == "land"
