@@ -181,9 +181,9 @@ def mutate(rng: random.Random) -> tuple[bytes, bool]:
     surely_bad = any(_still_there(data, path, base) for path in bad_at)
     text = yaml.safe_dump(data, allow_unicode=True, width=1_000_000).encode()
     extra = rng.random()
-    if extra < 0.05:  # a duplicate top-level key
+    if extra < 0.05:  # a duplicate top-level key (a mutation may have deleted the first one)
         text += b"\nrun: {duration_s: 5}\n"
-        surely_bad = True
+        surely_bad = surely_bad or "run" in data
     elif extra < 0.08:  # not UTF-8
         text = b"# \xff\xfe\n" + text
         surely_bad = True
