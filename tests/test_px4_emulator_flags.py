@@ -57,3 +57,28 @@ def test_each_bad_number_is_a_usage_error_with_exit_2(argv):
     with contextlib.redirect_stderr(err):
         assert main(argv) == 2
     assert err.getvalue().startswith("hail: error: ") and err.getvalue().count("\n") == 1
+
+
+def campaign(examples: int, seed: int) -> dict:
+    """``examples`` random flag lines through the emulator's parser, without pytest: counted."""
+    from hypothesis import HealthCheck, Phase
+    from hypothesis import seed as seeded
+
+    counts = {"cases": 0, "tracebacks": 0, "accepted_bad": 0}
+
+    @seeded(seed)
+    @settings(max_examples=examples, deadline=None, database=None, phases=[Phase.generate],
+              suppress_health_check=list(HealthCheck))
+    @given(st.lists(flag, max_size=4))
+    def check(flags):
+        counts["cases"] += 1
+        try:
+            with contextlib.redirect_stderr(io.StringIO()):  # argparse's usage lines
+                test_no_flag_value_gives_a_traceback.hypothesis.inner_test(flags)
+        except AssertionError:
+            counts["accepted_bad"] += 1
+        except Exception:  # noqa: BLE001 - counted, the campaign goes on
+            counts["tracebacks"] += 1
+
+    check()
+    return counts

@@ -33,6 +33,7 @@ FUZZERS = {
     "fence-motion": ("test_fuzz_fence_motion", "campaign", 450, "velocity/goto sequences on the simulator"),
     "config": ("test_fuzz_config", "campaign", 600, "mutated configs through validate and run"),
     "cli": ("test_fuzz_cli", "campaign", 1200, "random flags of hail run/validate/experiment"),
+    "emulator": ("test_px4_emulator_flags", "campaign", 1000, "random flags of hail emulate px4"),
     "signals": ("test_signal_cases", "campaign_signals", 14, "SIGINT/SIGTERM against real hail run processes"),
 }
 
