@@ -27,7 +27,7 @@ COLUMNS = ("tracebacks", "wrong_exit", "hangs", "accepted_bad", "escapes")
 
 # name: (test module, function, examples in the full campaign, what one example is)
 FUZZERS = {
-    "gate": ("test_gate_properties", "campaign", 2000, "random gate sequences (8-40 steps)"),
+    "gate": ("test_gate_properties", "campaign", 3000, "random gate sequences (8-40 steps)"),
     "agent": ("test_fuzz_agent", "campaign", 1100, "bad calls into the agent, both paths"),
     "geofence": ("test_fuzz_geofence", "campaign", 70000, "containment checks against shapely"),
     "fence-motion": ("test_fuzz_fence_motion", "campaign", 450, "velocity/goto sequences on the simulator"),
