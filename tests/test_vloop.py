@@ -324,6 +324,7 @@ def spin_main(spin, livelock_after_s):
     return main()
 
 
+@pytest.mark.slow  # waits on the wall-clock watchdog
 def test_a_coroutine_that_never_yields_is_interrupted_as_a_livelock():
     from hail.errors import LivelockError
 
@@ -337,6 +338,7 @@ def test_a_coroutine_that_never_yields_is_interrupted_as_a_livelock():
         run_in_thread(spin_main(never_yields, livelock_after_s=0.5))
 
 
+@pytest.mark.slow  # waits on the wall-clock watchdog
 def test_a_signal_interrupts_a_coroutine_that_never_yields():
     import os
     import signal
