@@ -27,3 +27,9 @@ async def wait_for_autonomy(agent, retry_s: float) -> None:
     if agent.autonomous:
         await clock.sleep(retry_s)
     await agent.wait_autonomous()
+
+
+def layer_of(agent) -> float:
+    """The altitude to fly: the layer the launch gave the vehicle, else (not launched by the run) the
+    altitude it has when its program starts."""
+    return agent.layer_m if agent.layer_m is not None else agent.state.position.z

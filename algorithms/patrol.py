@@ -16,13 +16,14 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, field_validat
 from hail import Algorithm, AlgorithmContext, CommandRejected, HailError, together
 from hail.config import MAX_COORD_M, MAX_WAIT_S, Coord
 
-from .autonomy import gate_closed, wait_for_autonomy
+from .autonomy import gate_closed, layer_of, wait_for_autonomy
 
 
 class PatrolParams(BaseModel):
     model_config = ConfigDict(extra="forbid", frozen=True)
     # tolerance_m first: the waypoints are checked against it
-    tolerance_m: float = Field(default=0.2, gt=0, le=MAX_COORD_M)
+    tolerance_m: float = Field(default=0.2, gt=0, le=MAX_COORD_M)  # arrival, horizontally
+    vertical_tolerance_m: float = Field(default=0.5, gt=0, le=MAX_COORD_M)  # arrival, in altitude (GPS wanders)
     waypoints: list[tuple[Coord, Coord]] = Field(min_length=2)  # local (x east, y north) metres
     speed_m_s: float = Field(gt=0, allow_inf_nan=False)
     leg_timeout_s: float = Field(default=600.0, gt=0, le=MAX_WAIT_S)
@@ -82,13 +83,14 @@ class Patrol(Algorithm):
         self.arrivals[agent.id] = 0
         i = first
         await agent.wait_autonomous()
-        altitude_m = agent.state.position.z  # keep the launch layer
+        altitude_m = layer_of(agent)
         while True:
             x, y = p.waypoints[i % len(p.waypoints)]
             try:
                 cmd = await agent.goto((x, y, altitude_m), speed_m_s=p.speed_m_s)
                 ctx.recorder.record("requested_speed_m_s", p.speed_m_s, agent.id)
-                await cmd.arrived(p.tolerance_m, p.leg_timeout_s)
+                await cmd.arrived(timeout_s=p.leg_timeout_s, horizontal_m=p.tolerance_m,
+                                  vertical_m=p.vertical_tolerance_m)
             except CommandRejected as exc:
                 self.rejections[exc.reason.value] = self.rejections.get(exc.reason.value, 0) + 1
                 if not gate_closed(exc):

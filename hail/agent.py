@@ -23,8 +23,10 @@ class Command:
     target: Vec3 | None
     accepted_at_s: float
 
-    async def arrived(self, tolerance_m: float = 0.5, timeout_s: float | None = None) -> State:
-        return await self._agent.arrived(self.target, tolerance_m, timeout_s)
+    async def arrived(self, tolerance_m: float | None = None, timeout_s: float | None = None, *,
+                      horizontal_m: float | None = None, vertical_m: float | None = None) -> State:
+        return await self._agent.arrived(self.target, tolerance_m, timeout_s,
+                                         horizontal_m=horizontal_m, vertical_m=vertical_m)
 
 
 class MobilityAgent:
@@ -49,6 +51,12 @@ class MobilityAgent:
     def states(self):
         """``async for s in agent.states()``: every state from now on, in a stream of its own."""
         return self._v.states()
+
+    @property
+    def layer_m(self) -> float | None:
+        """The altitude (local z, m) the run's launch gave this vehicle, None if the run did not launch
+        it. Fly it rather than the altitude found at the start: the launch accepts a tolerance."""
+        return self._v.layer_m
 
     @property
     def autonomous(self) -> bool:
@@ -79,9 +87,13 @@ class MobilityAgent:
     async def land(self) -> None:
         await self._v.run_algorithm("land", self._v.orders.land)
 
-    async def arrived(self, target=None, tolerance_m: float = 0.5, timeout_s: float | None = None) -> State:
-        """Wait until within ``tolerance_m`` of ``target`` (default: the current goto target).
+    async def arrived(self, target=None, tolerance_m: float | None = None, timeout_s: float | None = None, *,
+                      horizontal_m: float | None = None, vertical_m: float | None = None) -> State:
+        """Wait until ``target`` (default: the current goto target) is within ``horizontal_m`` in the
+        horizontal plane and ``vertical_m`` in altitude (both 0.5 m by default; ``tolerance_m`` sets
+        both at once).
 
         Cancelled with ``CommandCancelled`` if the gate closes meanwhile.
         """
-        return await self._v.gate.pending("arrived", self._v.arrived(target, tolerance_m, timeout_s))
+        return await self._v.gate.pending("arrived", self._v.arrived(
+            target, tolerance_m, timeout_s, horizontal_m=horizontal_m, vertical_m=vertical_m))

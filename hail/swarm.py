@@ -71,7 +71,7 @@ class Swarm:
         for v in self.vehicles:
             s = v.state
             if s.in_air and s.armed:
-                plan[v.id] = s.position.z
+                plan[v.id] = v.layer_m = s.position.z
                 continue
             # The k-th launch starts k * stagger_s after the first, not stagger_s after the previous
             # one's commands returned (their latency would add up); already airborne ones do not count.
@@ -79,6 +79,7 @@ class Swarm:
                 first_launch_s = clock.now()
             else:
                 await clock.sleep_until(first_launch_s + stagger_s * len(climbing))
+            v.layer_m = plan[v.id]
             await v.arm()
             await v.takeoff(plan[v.id])
             climbing.append(v)

@@ -38,6 +38,12 @@ EventSink = Callable[[str, dict], None]
 CONNECT_GRACE_S = 1.0
 
 
+# arrived()'s default tolerances: a GPS estimate jitters by centimetres horizontally and wanders
+# by tenths of a metre vertically about where the autopilot holds.
+ARRIVAL_HORIZONTAL_M = 0.5
+ARRIVAL_VERTICAL_M = 0.5
+
+
 def _no_events(kind: str, record: dict) -> None:
     pass
 
@@ -62,6 +68,7 @@ class Vehicle:
         self._listening = getattr(on_event, "listening", None) or (lambda: on_event is not None)
         self._tel: Telemetry | None = None
         self.target: Vec3 | None = None  # the accepted goto's target
+        self.layer_m: float | None = None  # the altitude (local z) the launch gave it: where it flies
         self._canceller = Canceller()
         self.gate = Gate(self._canceller, self._gate_changed)
         self._hold_off = HoldOff(readiness_hold_off_s)  # one flip of a health flag does not close the gate
@@ -389,14 +396,29 @@ class Vehicle:
         finally:
             sub.close()
 
-    async def arrived(self, target=None, tolerance_m: float = 0.5, timeout_s: float | None = None) -> State:
+    async def arrived(self, target=None, tolerance_m: float | None = None, timeout_s: float | None = None, *,
+                      horizontal_m: float | None = None, vertical_m: float | None = None) -> State:
+        """Within ``horizontal_m`` of ``target`` horizontally and ``vertical_m`` vertically; ``tolerance_m``
+        sets both. The defaults allow for a GPS altitude estimate that wanders by tenths of a metre."""
         goal = as_vec3(target, "target", "arrived") if target is not None else self.target
-        tolerance_m = as_positive(tolerance_m, "tolerance_m", "arrived", allow_zero=True)
+        def tolerance(value, name: str, otherwise):
+            return otherwise if value is None else as_positive(value, name, "arrived", allow_zero=True)
+
+        both_m = tolerance(tolerance_m, "tolerance_m", None)
+        h_m = tolerance(horizontal_m, "horizontal_m", ARRIVAL_HORIZONTAL_M if both_m is None else both_m)
+        v_m = tolerance(vertical_m, "vertical_m", ARRIVAL_VERTICAL_M if both_m is None else both_m)
         timeout_s = as_timeout(timeout_s, "timeout_s", "arrived")
         if goal is None:
             raise CommandRejected(Reason.INVALID, "no target to arrive at", "arrived")
+        h2_m2 = h_m * h_m
+
+        def there(s: State) -> bool:
+            p = s.position
+            dx, dy = p.x - goal.x, p.y - goal.y
+            return dx * dx + dy * dy <= h2_m2 and abs(p.z - goal.z) <= v_m
+
         try:
-            return await self.wait_until(lambda s: s.position.dist(goal) <= tolerance_m, timeout_s)
+            return await self.wait_until(there, timeout_s)
         except WaitTimeout:
             raise ArrivalTimeout(f"{self.id} did not reach {tuple(round(c, 2) for c in goal)} "
                                  f"within {timeout_s:g} s") from None

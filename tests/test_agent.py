@@ -329,8 +329,8 @@ def test_norms_do_not_overflow():
 
 
 @pytest.mark.parametrize("kwargs", [{"timeout_s": math.nan}, {"timeout_s": -1}, {"timeout_s": "3"},
-                                    {"tolerance_m": math.nan}, {"tolerance_m": -0.5}, {"tolerance_m": None},
-                                    {"tolerance_m": math.inf}, {"target": {0: 1, 1: 2, 2: 3}}])
+                                    {"tolerance_m": math.nan}, {"tolerance_m": -0.5}, {"tolerance_m": "0.5"},
+                                    {"tolerance_m": math.inf}, {"horizontal_m": -1}, {"vertical_m": math.nan}, {"target": {0: 1, 1: 2, 2: 3}}])
 @pytest.mark.parametrize("path", ["algorithm", "operator"])
 async def test_bad_arrival_arguments_are_invalid(path, kwargs):
     mock, v, _ = mock_vehicle()
@@ -693,4 +693,23 @@ async def test_a_goto_whose_braking_leaves_the_fence_is_rejected():
         await clock.sleep(0.01)
         ys.append(v.state.position.y)
     assert max(map(abs, ys)) <= 3.0
+    await v.close()
+
+
+async def test_arrival_has_a_horizontal_and_a_vertical_tolerance():
+    """Arrival is a cylinder: a vertical error beyond ``vertical_m`` is not arrived however close
+    horizontally, and ``tolerance_m`` sets both."""
+    mock, v, _ = mock_vehicle()
+    await fly(v)  # at (0, 0, 10)
+    here = v.state.position
+    assert (await v.arrived((here.x + 0.4, here.y, here.z + 0.4), timeout_s=1)) is not None  # defaults 0.5 / 0.5
+    with pytest.raises(ArrivalTimeout):
+        await v.arrived((here.x + 0.4, here.y, here.z + 0.6), timeout_s=1)
+    with pytest.raises(ArrivalTimeout):
+        await v.arrived((here.x + 0.6, here.y, here.z), timeout_s=1)
+    assert await v.arrived((here.x + 0.6, here.y, here.z + 0.9), timeout_s=1, horizontal_m=0.7, vertical_m=1.0)
+    with pytest.raises(ArrivalTimeout):
+        await v.arrived((here.x, here.y, here.z + 0.3), 0.2, timeout_s=1)  # tolerance_m: vertical too
+    with pytest.raises(ArrivalTimeout):  # horizontal_m overrides tolerance_m for the plane only
+        await v.arrived((here.x + 0.3, here.y, here.z), 0.2, timeout_s=1, vertical_m=5)
     await v.close()

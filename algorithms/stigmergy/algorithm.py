@@ -7,7 +7,7 @@ import math
 from pydantic import BaseModel, ConfigDict, Field, ValidationInfo, model_validator
 
 from hail import Algorithm, AlgorithmContext, clock, geometry, together
-from hail.config import MAX_DURATION_S, MAX_WAIT_S
+from hail.config import MAX_COORD_M, MAX_DURATION_S, MAX_WAIT_S
 
 from . import metrics
 from .analysis import predict
@@ -26,7 +26,8 @@ class StigmergyParams(BaseModel):
     tail_fraction: float = Field(default=0.1, gt=0, le=1)  # "final" values over this end of the run
     convergence_tolerance_s: float = Field(default=1.0, gt=0, le=MAX_DURATION_S)  # service-time rule (1 s in the flights)
     speed_tolerance: float | None = Field(default=None, ge=0, allow_inf_nan=False)  # speed-convergence band (default 2% of s_max - s_min)
-    arrival_tolerance_m: float | None = Field(default=None, gt=0, allow_inf_nan=False)  # default: the radio range
+    arrival_tolerance_m: float | None = Field(default=None, gt=0, allow_inf_nan=False)  # horizontal; default: the radio range
+    vertical_tolerance_m: float = Field(default=0.5, gt=0, le=MAX_COORD_M)  # arrival, in altitude (GPS wanders)
     leg_timeout_s: float = Field(default=3600.0, gt=0, le=MAX_WAIT_S)
     exchange_timeout_s: float = Field(default=30.0, gt=0, le=MAX_WAIT_S)
     exchange_retry_s: float = Field(default=1.0, gt=0, le=MAX_WAIT_S)  # a lost visit is retried (after the association delay)

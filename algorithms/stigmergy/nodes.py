@@ -11,7 +11,7 @@ import math
 
 from hail import HailError, LinkError, clock
 
-from ..autonomy import gate_closed, wait_for_autonomy
+from ..autonomy import gate_closed, layer_of, wait_for_autonomy
 from . import rules
 from .datastore import DeliveryLog, Store, generated_by
 
@@ -108,14 +108,15 @@ class Ferry:
 
     async def _fly(self) -> None:
         await self.agent.wait_autonomous()
-        altitude_m = self.agent.state.position.z
+        altitude_m = layer_of(self.agent)
         self._set_speed(self.speed_m_s)
         p = self.p
         while True:
             user_id, (x, y) = self.route[self.next_user]
             try:
                 cmd = await self.agent.goto((x, y, altitude_m), self.speed_m_s)
-                await cmd.arrived(self.tolerance_m, p.leg_timeout_s)
+                await cmd.arrived(timeout_s=p.leg_timeout_s, horizontal_m=self.tolerance_m,
+                                  vertical_m=p.vertical_tolerance_m)
             except HailError as exc:
                 if not gate_closed(exc):
                     raise

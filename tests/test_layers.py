@@ -1,0 +1,67 @@
+"""Vehicles fly the layer the launch gave them, not the altitude they happen to be at when autonomy opens,
+and a launch that fails part-way still stops every vehicle it launched as ``run.on_stop`` says."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+import hail
+from hail import CommandRejected, Reason, registry
+from hail_drivers.sim import SimDriver
+
+ROOT = Path(__file__).resolve().parents[1]
+SHORT_M = 0.25  # within the launch's tolerance (0.3 m)
+
+
+class StopsShort(SimDriver):
+    """A vehicle whose takeoff levels off a little below the altitude asked for, as a GPS vehicle may."""
+
+    async def takeoff(self, altitude_m: float) -> None:
+        await super().takeoff(altitude_m - SHORT_M)
+
+
+class RefusesSecondTakeoff(SimDriver):
+    """The second vehicle of the launch order refuses its takeoff (an autopilot that says no)."""
+
+    async def takeoff(self, altitude_m: float) -> None:
+        if self.vehicle_id == "ferry2":
+            raise CommandRejected(Reason.VEHICLE_REJECTED, "takeoff altitude is not above home", "takeoff")
+        await super().takeoff(altitude_m)
+
+
+@pytest.fixture(autouse=True)
+def drivers():
+    registry.register(registry.DRIVERS, "stops-short", StopsShort)
+    registry.register(registry.DRIVERS, "refuses-second-takeoff", RefusesSecondTakeoff)
+
+
+@pytest.mark.parametrize("example, overrides", [
+    ("patrol.yaml", {"run.duration_s": 200}),
+    ("stigmergy.yaml", {"run.duration_s": 300}),
+])
+def test_algorithms_fly_the_launch_layer_not_the_altitude_they_find(example, overrides):
+    cfg = hail.load_config(ROOT / "examples" / example, {"defaults.driver": "stops-short", **overrides})
+    the_run = hail.build_run(cfg)
+    layers = the_run.swarm.launch_altitudes(cfg.run.launch.altitude_m, cfg.run.launch.separation_m,
+                                            cfg.run.launch.highest_first)
+    result = hail.run(the_run)
+    assert result.stopped_by == "duration" and result.error is None
+    for v in the_run.swarm:
+        assert v.layer_m == layers[v.id]
+        # launched SHORT_M low; the algorithm's gotos brought it up to its layer
+        assert v.telemetry.position.z == pytest.approx(layers[v.id], abs=1e-6)
+
+
+@pytest.mark.parametrize("on_stop, in_air", [("land", False), ("hold", True)])
+def test_a_launch_that_fails_part_way_stops_every_vehicle_it_launched(tmp_path, on_stop, in_air):
+    cfg = hail.load_config(ROOT / "examples" / "patrol.yaml", {"defaults.driver": "refuses-second-takeoff",
+                                                               "run.on_stop": on_stop})
+    the_run = hail.build_run(cfg)
+    result = hail.run(the_run, log_dir=tmp_path)
+    assert result.stopped_by == "error" and "takeoff altitude is not above home" in result.error
+    first = next(v for v in the_run.swarm if v.id == "ferry1")
+    assert first.telemetry.in_air is in_air
+    last = [line for line in (tmp_path / "commands.jsonl").read_text().splitlines() if '"ferry1"' in line][-1]
+    assert f'"command": "{on_stop}"' in last and '"accepted": true' in last
