@@ -23,6 +23,7 @@ from .driver import RunContext, VehicleSpec
 from .events import EventStream
 from .frames import Frame
 from .recorder import Recorder
+from .safety_monitor import SafetySettings
 from .swarm import Swarm
 from .types import Vec3
 from .vehicle import Vehicle
@@ -50,13 +51,14 @@ def build_run(config: Config | str | Path) -> Run:
     events = EventStream()
     recorder = Recorder(events)
     drivers = RunContext(frame=frame, seed=cfg.run.seed)
+    safety = SafetySettings(**cfg.world.safety.model_dump())
     vehicles = []
     for i, vc in enumerate(cfg.vehicles):
         cls = registry.load_driver(cfg.driver_of(vc), f"vehicles[{i}].driver")
         spec = VehicleSpec(vc.id, cfg.driver_of(vc), vc.address, Vec3(*vc.start) if vc.start else None,
                            cfg.options_of(vc))
         vehicles.append(Vehicle(cls(spec, drivers), frame, bounds, cfg.world.readiness.max_telemetry_age_s, events,
-                                readiness_hold_off_s=cfg.world.readiness.hold_off_s))
+                                readiness_hold_off_s=cfg.world.readiness.hold_off_s, safety=safety))
     swarm = Swarm(vehicles)
     algo_cls = registry.load_algorithm(cfg.algorithm.name)
     params_model = getattr(algo_cls, "Params", None)

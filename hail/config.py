@@ -115,12 +115,32 @@ class CommsConfig(_Model):
     ground_to_ground: bool = False  # ground nodes hear each other
 
 
+class SafetyConfig(_Model):
+    """The safety monitor (hail.safety_monitor): bounds checked on telemetry, trips and recovery."""
+
+    enabled: bool = True
+    #: outside the geofence by more than this (m) for fence_for_s trips (0: any excursion)
+    fence_margin_m: float = Field(default=0.0, ge=0, le=MAX_COORD_M, allow_inf_nan=False)
+    fence_for_s: float = Field(default=0.3, ge=0, le=MAX_WAIT_S, allow_inf_nan=False)
+    #: faster than a limit by more than this (m/s) for speed_for_s trips
+    speed_margin_m_s: float = Field(default=0.3, ge=0, le=1000, allow_inf_nan=False)
+    speed_for_s: float = Field(default=1.0, ge=0, le=MAX_WAIT_S, allow_inf_nan=False)
+    #: the recovery point is this far inside the fence's polygon and altitude band
+    recovery_inset_m: float = Field(default=1.0, ge=0, le=MAX_COORD_M, allow_inf_nan=False)
+    #: the recovery's speed, lowered to world.limits if they are lower
+    recovery_speed_m_s: float = Field(default=1.0, gt=0, le=1000, allow_inf_nan=False)
+    #: back means within this of the recovery point (and inside, and within the limits)
+    recovery_tolerance_m: float = Field(default=1.0, gt=0, le=MAX_COORD_M, allow_inf_nan=False)
+    resume: bool = True  # Autonomy Mode back on once recovered (if the trip closed the gate)
+
+
 class WorldConfig(_Model):
     origin: OriginConfig = OriginConfig(lat_deg=0.0, lon_deg=0.0)
     geofence: GeofenceConfig | None = None
     limits: LimitsConfig = LimitsConfig()
     readiness: ReadinessConfig = ReadinessConfig()
     comms: CommsConfig = CommsConfig()
+    safety: SafetyConfig = SafetyConfig()
 
     @field_validator("geofence")
     @classmethod

@@ -76,6 +76,10 @@ class Orders:
             return
         motion = plan_goto(0.0, here, velocity, target, speed, accel)
         points = [seg.p0 for seg in motion.segments] + [target]
+        if not fence.contains(here):
+            # A vehicle outside (the safety monitor bringing it back): these checks keep a vehicle
+            # in, so only the part of the path from where it is inside again is held to them.
+            points = points[next(i for i, p in enumerate(points) if fence.contains(p)):]
         for a, b in zip(points, points[1:]):
             if not fence.contains_path(a, b):
                 far = max(points, key=lambda p: p.dist(target))

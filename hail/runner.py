@@ -143,6 +143,9 @@ async def run_async(config: Config | Run, *, log_dir: str | Path | None = None, 
     cancelled_from_outside = False
     try:
         await swarm.connect(cfg.run.connect_timeout_s)
+        for v in swarm:  # bounds on telemetry from the first sample of the run (the launch included)
+            if v.safety_monitor is not None:
+                v.safety_monitor.start()
         if reporter is not None:
             reporter.started(the_run, virtual)
             side_tasks.append(loop.create_task(_report(reporter, cfg.run.duration_s, virtual),
@@ -217,6 +220,8 @@ async def run_async(config: Config | Run, *, log_dir: str | Path | None = None, 
 
 
 async def _stop_all(swarm: Swarm, on_stop: str) -> None:
+    # The run's last command is the stop's: no recovery may follow it.
+    await asyncio.gather(*(v.safety_monitor.stop() for v in swarm if v.safety_monitor is not None))
     for v in swarm:  # no hold of the gate's own: the hold or land below is the vehicle's next command
         v.end_autonomy("the run is stopping")
     try:

@@ -30,6 +30,7 @@ from .errors import (ArrivalTimeout, CommandCancelled, CommandRejected, DriverEr
 from .fence_guard import FenceGuard
 from .gate import Gate, HoldOff, readiness
 from .orders import Order, Orders
+from .safety_monitor import SafetyMonitor, SafetySettings
 from .slot import CommandSlot
 from .streams import Broadcast
 from .types import State, Telemetry, Vec3
@@ -57,6 +58,7 @@ class Vehicle:
         max_telemetry_age_s: float = 1.0,
         on_event: EventSink | None = None,
         readiness_hold_off_s: float = 0.5,
+        safety: SafetySettings | None = None,
     ):
         self.driver = driver
         self.id = driver.vehicle_id
@@ -83,6 +85,9 @@ class Vehicle:
         self._samples = False  # does the driver compute exact state on demand?
         self._state_cache: tuple | None = None  # (telemetry, time, target, autonomy, State)
         self.counts = {"accepted": 0, "rejected": 0, "cancelled": 0}
+        self.last_motion: str | None = None  # the latest motion command that reached the driver
+        # Bounds on telemetry (hail.safety_monitor); None when the configuration turns it off.
+        self.safety_monitor = SafetyMonitor(self, safety) if safety is not None and safety.enabled else None
         self.agent = MobilityAgent(self)
 
     # -- lifecycle ---------------------------------------------------------
@@ -104,6 +109,8 @@ class Vehicle:
 
     async def close(self) -> None:
         # Pending algorithm commands end in CommandCancelled, not a bare CancelledError.
+        if self.safety_monitor is not None:
+            await self.safety_monitor.stop()
         self.gate.shut(Reason.LINK_LOST, "vehicle closed")
         if self._watchdog is not None:
             self._watchdog.cancel()
@@ -213,6 +220,8 @@ class Vehicle:
             )
         if self.gate.on:
             self._judge(*readiness(tel, clock.now() - tel.time_s, self.max_telemetry_age_s))
+        if self.safety_monitor is not None:
+            self.safety_monitor.on_sample(tel)
 
     def _check_readiness(self) -> None:
         if self.gate.on:
@@ -232,14 +241,23 @@ class Vehicle:
 
     # -- the gate --------------------------------------------------------------
     def set_autonomy(self, on: bool) -> None:
-        """Operator switch. On only when ready; off cancels pending algorithm commands and holds."""
+        """Operator switch. On only when ready; off cancels pending algorithm commands and holds.
+        Either way the operator takes over from a safety recovery."""
+        recovering = self.safety_monitor is not None and self.safety_monitor.operator_took_over()
         if not on:
+            if recovering and not self.gate.on:  # the recovery's motion stops here, as a closing gate's would
+                self._hold_in_background("operator switched Autonomy Mode off during a safety recovery")
             self._close_gate(Reason.NOT_AUTONOMOUS, "operator switched Autonomy Mode off")
             return
         reason, detail = self.readiness()
         if reason is not None:
             self._log_command("operator", "set_autonomy", False, reason, detail)
             raise CommandRejected(reason, detail, "set_autonomy")
+        self._hold_off.reset()
+        self.gate.open()
+
+    def resume_autonomy(self) -> None:
+        """Autonomy Mode back on after a safety recovery (the caller has checked readiness)."""
         self._hold_off.reset()
         self.gate.open()
 
@@ -322,6 +340,8 @@ class Vehicle:
             raise
         except Exception as exc:  # a driver bug: surface it, in our tree
             raise DriverError(f"{self.id}: driver '{self.driver.name}' failed in {command}: {exc!r}") from exc
+        if order.motion:
+            self.last_motion = command
         self._log_command(path, command, True, None, "", order.args)
 
     async def run_algorithm(self, command: str, build: Callable[[], Order]) -> None:
@@ -348,6 +368,8 @@ class Vehicle:
         except CommandRejected as exc:
             raise self._reject("operator", exc) from None
         took_over = takeover and self.gate.on
+        if takeover and self.safety_monitor is not None:
+            self.safety_monitor.operator_took_over()
         if takeover:
             # No hold of its own: the operator's command is what the vehicle does next.
             self._close_gate(Reason.NOT_AUTONOMOUS, f"operator command {order.command}", hold=False)
@@ -359,6 +381,15 @@ class Vehicle:
             if took_over:  # the operator's command failed: leave the vehicle holding, as a closed gate does
                 self._hold_in_background(f"operator command {order.command} failed")
             raise
+
+    async def safety_command(self, build: Callable[[], Order]) -> None:
+        """The safety monitor's path: ungated like the operator's, checked like every command, logged
+        as ``safety``; the gate stays as the monitor left it."""
+        try:
+            order = build()
+        except CommandRejected as exc:
+            raise self._reject("safety", exc) from None
+        await self._dispatch("safety", order)
 
     async def arm(self) -> None:
         await self._operator(self.orders.arm, takeover=False)

@@ -642,3 +642,31 @@ def test_only_the_vehicles_that_take_off_need_a_launch_layer_inside_the_band():
     with pytest.raises(ConfigError) as err:
         parse_config(cfg([[0, 0, 0]] + [[i, 0, 5 + i] for i in range(1, 10)]))
     assert "the launch layers (28 to 28 m)" in str(err.value) and err.value.path == "run.launch.altitude_m"
+
+
+def test_world_safety_defaults(base):
+    s = parse_config(base).world.safety
+    assert (s.enabled, s.fence_margin_m, s.fence_for_s, s.speed_margin_m_s, s.speed_for_s, s.recovery_inset_m,
+            s.recovery_speed_m_s, s.resume) == (True, 0.0, 0.3, 0.3, 1.0, 1.0, 1.0, True)
+
+
+@pytest.mark.parametrize("key, value, expectation", [
+    ("fence_margin_m", -0.1, "greater than or equal to 0"),
+    ("fence_for_s", math.nan, "finite number"),
+    ("speed_margin_m_s", math.inf, "finite number"),
+    ("speed_for_s", 1e9, "less than or equal to 86400"),
+    ("recovery_speed_m_s", 0, "greater than 0"),
+    ("recovery_inset_m", "far", "valid number"),
+    ("resume", "perhaps", "valid boolean"),
+])
+def test_world_safety_is_validated(base, key, value, expectation):
+    base["world"]["safety"] = {key: value}
+    err = error_of(base)
+    assert err.path == f"world.safety.{key}"
+    assert expectation in str(err)
+
+
+def test_world_safety_unknown_key_lists_the_known_ones(base):
+    base["world"]["safety"] = {"fence_marign_m": 1.0}
+    err = error_of(base)
+    assert err.path == "world.safety.fence_marign_m" and "fence_margin_m" in str(err) and "resume" in str(err)

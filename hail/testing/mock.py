@@ -40,6 +40,13 @@ class MockOptions(BaseModel):
     drop_link_at_s: float | None = None  # the link goes silent at this run time
     unresponsive: bool = False  # no vehicle answers: connect() raises LinkError after its timeout_s
     position_known: bool = True
+    # Faults of the flight itself (for the safety monitor's tests): a goto flies ``overshoot_m`` past
+    # its target (on along its direction of travel) and gotos and velocity commands fly
+    # ``speed_factor`` times faster than commanded; only the first ``fault_commands`` of them
+    # (None: all).
+    overshoot_m: float = Field(default=0.0, ge=0, allow_inf_nan=False)
+    speed_factor: float = Field(default=1.0, gt=0, allow_inf_nan=False)
+    fault_commands: int | None = Field(default=None, ge=0)
 
 
 @dataclass(frozen=True)
@@ -79,6 +86,10 @@ class MockDriver(Driver):
       ``Applied`` entry with ``after_cancel=True``), and only then re-raises the
       ``CancelledError``. A command the vehicle refuses at that point changes nothing.
 
+    A faulty flight, for the safety monitor: ``overshoot_m`` (a goto flies that far past its
+    target) and ``speed_factor`` (gotos and velocity commands fly that much faster than
+    commanded), for the first ``fault_commands`` of them (None: all).
+
     A vehicle placed above z = 0 starts flying (armed, holding), as in the simulator.
     ``close()`` cancels and awaits everything the mock started: nothing of it outlives close.
     """
@@ -108,6 +119,7 @@ class MockDriver(Driver):
         self._periodic_task: asyncio.Task | None = None
         self._link_drop: asyncio.TimerHandle | None = None
         self._motion_end: asyncio.TimerHandle | None = None  # arrival or touchdown
+        self.faulty = 0  # motion commands flown with the scripted fault so far
 
     @classmethod
     def create(cls, vehicle_id: str = "mock1", start=(0.0, 0.0, 0.0), **options: Any) -> "MockDriver":
@@ -274,11 +286,30 @@ class MockDriver(Driver):
             return
         self._new_plan("LAND")  # touchdown ends it
 
+    def _fault(self) -> bool:
+        """Is this motion command flown with the scripted fault (and count it)?"""
+        o = self.options
+        if (o.overshoot_m == 0 and o.speed_factor == 1) or \
+                (o.fault_commands is not None and self.faulty >= o.fault_commands):
+            return False
+        self.faulty += 1
+        return True
+
     def _goto(self, target: Vec3, speed_m_s: float) -> None:
-        self._flight.goto(clock.now(), target, speed_m_s)
+        flown = target
+        if self._fault():
+            o = self.options
+            speed_m_s *= o.speed_factor
+            here = self._flight.position_at(clock.now())
+            d = target - here
+            if o.overshoot_m and d.norm() > 0:
+                flown = target + d.scale(o.overshoot_m / d.norm())
+        self._flight.goto(clock.now(), flown, speed_m_s)
         self._new_plan("GOTO", target, then_mode="HOLD")
 
     def _fly_velocity(self, velocity: Vec3) -> None:
+        if self._fault():
+            velocity = velocity.scale(self.options.speed_factor)
         self._flight.velocity(clock.now(), velocity)
         self._new_plan("VELOCITY")
 
