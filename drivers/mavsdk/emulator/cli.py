@@ -3,7 +3,11 @@
 Prints one line per vehicle once its socket is bound (system id, ports, origin),
 then runs until interrupted (or ``--duration``); on exit it closes every socket
 and prints each link's counters to stderr. Exit status: 0 after a clean stop,
-1 when a socket cannot be bound, 2 for bad options.
+1 when a socket (or the truth log) cannot be opened, 2 for bad options.
+
+``--profile ideal`` (the default) flies exactly; ``--profile realistic`` is calibrated
+on PX4 SITL (docs/px4-emulator.md). ``--gust`` pushes the true vehicles, ``--truth-log``
+writes their true state.
 """
 
 from __future__ import annotations
@@ -11,6 +15,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import math
+import os
 import signal
 import sys
 
@@ -22,7 +27,10 @@ from hail.types import Geodetic, Vec3
 from .link import Faults
 from .node import NodeConfig, VehicleNode
 from .params import INT32, ParamTable
+from .profile import PROFILES, by_name
 from .telemetry import STREAM_NAMES
+from .truthlog import TruthLog
+from .vehicle import Gust
 
 DEFAULT_ORIGIN = "47.397742,8.545594,488.0"  # PX4 SITL's default home (Zurich)
 
@@ -35,8 +43,10 @@ MAX_VALUE = 1e6  # no flag of the emulator means anything beyond this (s, m, Hz,
 # parameters that are speeds must be > 0, these others >= 0; the rest (e.g. COM_DISARM_*: <= 0 is never) any finite
 _POSITIVE_PARAMS = ("MPC_XY_CRUISE", "MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP", "MPC_Z_VEL_MAX_DN", "MPC_TKO_SPEED",
                     "MPC_LAND_SPEED", "MPC_VEL_MANUAL")
-_NON_NEGATIVE_PARAMS = ("MIS_TAKEOFF_ALT", "MPC_ACC_HOR", "MPC_XY_P", "COM_OF_LOSS_T", "COM_RC_LOSS_T",
-                        "RTL_RETURN_ALT")
+_NON_NEGATIVE_PARAMS = ("MIS_TAKEOFF_ALT", "MPC_ACC_HOR", "MPC_XY_P", "MPC_Z_P", "MPC_TKO_RAMP_T", "COM_SPOOLUP_TIME",
+                        "COM_OF_LOSS_T",
+                        "COM_RC_LOSS_T", "RTL_RETURN_ALT")
+MAX_GUST_M_S = 100.0
 
 
 def _in_range(option: str, value: float, low: float, high: float = MAX_VALUE, low_open: bool = False) -> float:
@@ -107,6 +117,33 @@ def _stream_rate(text: str) -> tuple[int, float]:
     return getattr(mav, f"MAVLINK_MSG_ID_{name}"), hz
 
 
+def parse_gust(text: str) -> Gust:
+    """``AT_S:VE,VN[,VU]:DURATION_S``: from AT_S s after start, for DURATION_S s, the air moves at (VE, VN, VU) m/s."""
+    parts = text.split(":")
+    if len(parts) != 3:
+        raise UsageError(f"--gust: expected AT_S:VE,VN[,VU]:DURATION_S, got {text!r}")
+    try:
+        at_s, duration_s = float(parts[0]), float(parts[2])
+    except ValueError:
+        raise UsageError(f"--gust: AT_S and DURATION_S must be numbers, got {text!r}") from None
+    _in_range("--gust AT_S", at_s, 0.0)
+    _in_range("--gust DURATION_S", duration_s, 0.0, low_open=True)
+    e, n, *u = (_in_range("--gust velocity", c, -MAX_GUST_M_S, MAX_GUST_M_S)
+                for c in _floats(parts[1], (2, 3), "--gust velocity"))
+    return Gust(at_s, Vec3(e, n, u[0] if u else 0.0), duration_s)
+
+
+def check_truth_log(path: str | None) -> str | None:
+    if path is None:
+        return None
+    if not path or path.endswith(os.sep) or os.path.isdir(path):
+        raise UsageError(f"--truth-log: expected a file path, got {path!r}")
+    folder = os.path.dirname(path) or "."
+    if not os.path.isdir(folder):
+        raise UsageError(f"--truth-log: no such directory: {folder!r}")
+    return path
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="hail emulate px4",
@@ -128,8 +165,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--start", action="append", default=[], metavar="E,N[,U]",
                    help="boot position of the next vehicle in metres east/north of the origin (repeatable; "
                         "vehicles without one follow --spacing)")
-    p.add_argument("--rate-hz", type=float, default=20.0,
-                   help="GLOBAL_POSITION_INT, LOCAL_POSITION_NED and ATTITUDE rate (default 20)")
+    p.add_argument("--profile", choices=sorted(PROFILES), default="ideal",
+                   help="ideal (default): exact position, instant arming, analytic motion, 20 Hz control. "
+                        "realistic: calibrated on PX4 SITL: a wandering position estimate, a second-order "
+                        "PX4-like cascade (overshoot, lag), a ramped takeoff, arming refused for 5-10 s after "
+                        "boot, the EKF origin 1.0-1.6 m above --origin, PX4's offboard-loss fallbacks (Return "
+                        "without RC), 50 Hz control and positions (seeded by --seed; docs/px4-emulator.md)")
+    p.add_argument("--gust", action="append", default=[], metavar="AT_S:VE,VN[,VU]:DURATION_S",
+                   help="from AT_S seconds after start, for DURATION_S seconds, push every TRUE vehicle at this "
+                        "extra ENU velocity in m/s, whatever its controller does (repeatable; gusts add up)")
+    p.add_argument("--truth-log", default=None, metavar="PATH",
+                   help="write the TRUE state of every vehicle at each control step as CSV (time_s, system_id, "
+                        "x_m, y_m, z_m, vx_m_s, vy_m_s, vz_m_s in local ENU about --origin, then the estimate, "
+                        "mode, armed, in_air, wind); flushed every second and on exit")
+    p.add_argument("--rate-hz", type=float, default=None,
+                   help="GLOBAL_POSITION_INT, LOCAL_POSITION_NED and ATTITUDE rate (default 20; realistic 50)")
     p.add_argument("--stream", action="append", default=[], metavar="NAME=HZ",
                    help="send this message at HZ (0: off) instead of its default rate (repeatable), as PX4's "
                         "'mavlink stream -s NAME -r HZ'")
@@ -148,7 +198,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="always answer this MAV_CMD (number or name) with DENIED (repeatable)")
     p.add_argument("--no-ack", action="append", default=[], metavar="COMMAND",
                    help="carry out this MAV_CMD but never acknowledge it, as if every ack were lost (repeatable)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the packet-loss draws (default 0)")
+    p.add_argument("--seed", type=int, default=0,
+                   help="seed of the packet-loss draws and of the realistic profile's draws (boot delays, home "
+                        "offset, estimate error; each vehicle its own stream; default 0)")
     p.add_argument("--duration", type=float, default=None, help="stop after this many seconds")
     p.add_argument("-v", "--verbose", action="store_true", help="print every STATUSTEXT the vehicles send")
     return p
@@ -169,7 +221,11 @@ def configs(args) -> list[NodeConfig]:
     if len(args.start) > args.count:
         raise UsageError(f"--start given {len(args.start)} times for {args.count} vehicle(s)")
     _in_range("--spacing", args.spacing, -1000.0, 1000.0)
-    _in_range("--rate-hz", args.rate_hz, 0.0, 1000.0, low_open=True)
+    profile = by_name(args.profile)
+    rate_hz = profile.position_hz if args.rate_hz is None else args.rate_hz
+    _in_range("--rate-hz", rate_hz, 0.0, 1000.0, low_open=True)
+    gusts = tuple(parse_gust(g) for g in args.gust)
+    check_truth_log(args.truth_log)
     _in_range("--fix-delay", args.fix_delay, 0.0, 3600.0)
     _in_range("--max-accel", args.max_accel, 0.0, 100.0)
     _in_range("--battery-drain", args.battery_drain, 0.0, 1.0)
@@ -202,14 +258,15 @@ def configs(args) -> list[NodeConfig]:
         out.append(NodeConfig(
             sysid=i + 1, origin=layout.to_geodetic(start),
             remote_port=args.base_port if args.shared_port else args.base_port + i,
-            local_port=args.listen_base_port + i if args.listen_base_port else 0, position_hz=args.rate_hz,
+            local_port=args.listen_base_port + i if args.listen_base_port else 0, position_hz=rate_hz,
             fix_delay_s=args.fix_delay, battery_drain_per_s=args.battery_drain, params=params, faults=faults,
-            deny=deny, no_ack=no_ack, seed=args.seed, rates_hz=rates))
+            deny=deny, no_ack=no_ack, seed=args.seed, rates_hz=rates, profile=profile, gusts=gusts,
+            layout_offset=start))
     return out
 
 
 async def serve(node_configs: list[NodeConfig], duration_s: float | None = None, verbose: bool = False,
-                out=sys.stdout, err=sys.stderr) -> int:
+                out=sys.stdout, err=sys.stderr, truth_log_path: str | None = None) -> int:
     loop = asyncio.get_running_loop()
     t_boot = loop.time()
 
@@ -228,9 +285,17 @@ async def serve(node_configs: list[NodeConfig], duration_s: float | None = None,
         except (NotImplementedError, RuntimeError):  # not the main thread, or no signals here
             pass
     nodes: list[VehicleNode] = []
+    truth_log = None
     try:
+        if truth_log_path is not None:
+            try:
+                truth_log = TruthLog(truth_log_path)
+            except OSError as exc:
+                print(f"hail: error: --truth-log: cannot write {truth_log_path}: {exc.strerror or exc}", file=err,
+                      flush=True)
+                return 1
         for cfg in node_configs:
-            node = VehicleNode(cfg, clock, log if verbose else None)
+            node = VehicleNode(cfg, clock, log if verbose else None, truth_log)
             try:
                 host, port = await node.start()
             except OSError as exc:
@@ -253,6 +318,8 @@ async def serve(node_configs: list[NodeConfig], duration_s: float | None = None,
             s = node.link.stats
             print(f"px4 sysid {node.sysid}: sent {s.sent} (dropped {s.dropped_out}), "
                   f"received {s.received} (dropped {s.dropped_in})", file=err, flush=True)
+        if truth_log is not None:
+            truth_log.close()
         for sig in handled:
             loop.remove_signal_handler(sig)
 
@@ -267,7 +334,7 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:
         print(f"hail: error: {exc}", file=sys.stderr)
         return 2
-    return asyncio.run(serve(node_configs, args.duration, args.verbose))
+    return asyncio.run(serve(node_configs, args.duration, args.verbose, truth_log_path=args.truth_log))
 
 
 if __name__ == "__main__":

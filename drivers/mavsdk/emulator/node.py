@@ -15,16 +15,18 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import common as mav
 
-from hail.types import Geodetic
+from hail.types import Geodetic, Vec3
 
 from . import commands as cmds
 from .link import Faults, UdpLink
 from .modes import mode_from_set_mode
 from .params import INT32, ParamTable, from_wire, to_wire
 from .setpoints import SetpointError, decode_global_int, decode_local_ned
+from .profile import Profile, ideal
 from .telemetry import Telemetry
 from .timers import Periodic
-from .vehicle import CONTROL_HZ, ERROR, Vehicle
+from .truthlog import TruthLog
+from .vehicle import ERROR, Gust, Vehicle
 
 COMPONENT_ID = 1
 PX4_VERSION = (1 << 24) | (16 << 16) | (0 << 8) | 255  # v1.16.0, release
@@ -50,6 +52,14 @@ class NodeConfig:
     no_ack: frozenset = frozenset()  # commands carried out but never acknowledged (an ack always lost)
     seed: int = 0
     rates_hz: dict = field(default_factory=dict)  # stream rates by message id, replacing the defaults
+    profile: Profile = field(default_factory=ideal)
+    gusts: tuple[Gust, ...] = ()
+    layout_offset: Vec3 = field(default_factory=Vec3)  # where it boots, ENU m about --origin (for the truth log)
+
+    @property
+    def vehicle_seed(self) -> int:
+        """The vehicle's own random stream (boot draws, estimate error): one per seed and system id."""
+        return self.seed * 1_000_003 + self.sysid * 7_919 + 17
 
 
 class _Writer:
@@ -64,7 +74,7 @@ class _Writer:
 
 class VehicleNode:
     def __init__(self, config: NodeConfig, clock: Callable[[], float],
-                 log: Callable[[str], None] | None = None):
+                 log: Callable[[str], None] | None = None, truth_log: TruthLog | None = None):
         self.config = config
         self.sysid = config.sysid
         self.deny = frozenset(config.deny)
@@ -74,14 +84,16 @@ class VehicleNode:
                             clock=clock)
         self.mav = mav.MAVLink(_Writer(self.link), srcSystem=self.sysid, srcComponent=COMPONENT_ID)
         self.mav.robust_parsing = True
-        self.params = ParamTable({"MAV_SYS_ID": self.sysid, **config.params})
+        self.params = ParamTable({**config.profile.params, "MAV_SYS_ID": self.sysid, **config.params})
         self.vehicle = Vehicle(config.origin, self.params, clock, text=self.statustext,
                                fix_delay_s=config.fix_delay_s, battery_drain_per_s=config.battery_drain_per_s,
-                               on_home=self._home_changed)
+                               on_home=self._home_changed, profile=config.profile, seed=config.vehicle_seed,
+                               gusts=config.gusts)
+        self.truth_log = truth_log
         phase = (self.sysid * 0.00731) % 0.05  # spread the vehicles' timers over the loop
         self.telemetry = Telemetry(self.vehicle, self.mav, self.mav.send, config.position_hz, phase_s=phase,
                                    rates_hz=config.rates_hz)
-        self._control = Periodic(self.vehicle.tick, phase_s=phase)
+        self._control = Periodic(self._tick if truth_log is not None else self.vehicle.tick, phase_s=phase)
         self._text_id = 0
         self._dispatch = {
             "COMMAND_LONG": self._on_command_long,
@@ -104,8 +116,17 @@ class VehicleNode:
     async def start(self) -> tuple[str, int]:
         address = await self.link.open(self.config.local_port)
         self.telemetry.start()
-        self._control.start(1.0 / CONTROL_HZ)
+        self._control.start(1.0 / self.vehicle.control_hz)
         return address
+
+    def _tick(self) -> None:
+        v = self.vehicle
+        v.tick()
+        t = v.clock()
+        p, vel = v.true_state(t)
+        off = self.config.layout_offset
+        self.truth_log.write(t, self.sysid, p + off, vel, v.state(t)[0] + off, v.mode.label, v.armed, v.in_air,
+                             v.wind(t))
 
     def close(self) -> None:
         self._control.cancel()

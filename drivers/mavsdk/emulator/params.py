@@ -50,9 +50,15 @@ _DEFAULTS = (
     ("MPC_LAND_SPEED", REAL32, 0.7, "landing descent rate (m/s)"),
     ("MPC_ACC_HOR", REAL32, 3.0, "acceleration limit (m/s^2); 0 changes speed instantly"),
     ("MPC_VEL_MANUAL", REAL32, 10.0, "full-stick horizontal speed in manual modes (m/s)"),
-    ("MPC_XY_P", REAL32, 0.95, "offboard position gain (1/s)"),
+    ("MPC_XY_P", REAL32, 0.95, "horizontal position gain (1/s): offboard, and the realistic profile's cascade"),
+    ("MPC_Z_P", REAL32, 1.0, "vertical position gain (1/s) of the realistic profile's cascade and takeoff"),
+    ("MPC_TKO_RAMP_T", REAL32, 3.0, "realistic profile: the takeoff climb speed ramps up over this time (s)"),
+    ("COM_SPOOLUP_TIME", REAL32, 1.0, "realistic profile: after arming, a takeoff climbs only after this spool-up (s)"),
     ("COM_OF_LOSS_T", REAL32, 1.0, "offboard setpoint loss timeout (s)"),
-    ("COM_OBL_RC_ACT", INT32, 0, "offboard loss action: 3 Return, 4 Land, otherwise Hold (no RC here)"),
+    ("COM_OBL_RC_ACT", INT32, 0, "offboard loss action. ideal profile: 3 Return, 4 Land, otherwise Hold; realistic: "
+                                 "PX4's 0 Position, 1 Altitude, 2 Stabilized (each needs manual control, else "
+                                 "Return), 3 Return, 4 Land, 5 Hold, 6 Terminate (Land here), 7 Disarm"),
+    ("COM_RC_IN_MODE", INT32, 3, "manual control source; 4: stick input disabled (MANUAL_CONTROL is ignored)"),
     ("COM_RC_LOSS_T", REAL32, 0.5, "manual control loss timeout (s)"),
     ("NAV_RCL_ACT", INT32, 2, "manual control loss action in manual modes: 2 Return, 3 Land, otherwise Hold"),
     ("NAV_DLL_ACT", INT32, 0, "data link loss action (not emulated: the vehicle carries on)"),

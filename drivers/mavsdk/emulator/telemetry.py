@@ -154,7 +154,7 @@ class Telemetry:
 
     def _armable(self) -> bool:
         v = self.vehicle
-        return v.has_fix and v.battery >= 0.1 and v.cannot_run(v.mode) is None
+        return v.has_fix and v.battery >= 0.1 and v.cannot_run(v.mode) is None and not v.arming_blocked()
 
     @staticmethod
     def _current_a(s) -> float:

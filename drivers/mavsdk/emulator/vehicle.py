@@ -15,22 +15,35 @@ radians (0 = north, clockwise), as MAVLink carries them.
 
 Every command returns a MAV_RESULT and, when PX4 would say something, the text of
 a STATUSTEXT goes out through ``text(severity, message)``.
+
+The ``profile`` (``profile.py``) chooses how real the vehicle is. ``ideal``: the plans are
+flown exactly and telemetry reports the truth. ``realistic``: the plans are the reference
+of a PX4-like cascade (``hail.model.response``) that flies a second-order point mass (the
+truth, ``true_state``) on the position *estimate* (``hail.model.estimate``: truth plus a
+wandering bias and noise), which is what ``state`` and telemetry report; the EKF origin
+sits a seeded 1.0 to 1.6 m above the configured origin, arming is refused for the first
+seconds after boot, and offboard loss follows PX4's mode fallbacks. ``gusts`` push the
+true vehicle in both profiles.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+import random
+from dataclasses import dataclass, replace
 from functools import cached_property
-from typing import Callable
+from typing import Callable, Sequence
 
 from hail.frames import Frame
 from hail.model import Flight, Refused
 from hail.model import kinematics as kin
+from hail.model.estimate import EstimateError
+from hail.model.response import PointMass, ramped_climb
 from hail.types import Geodetic, Vec3
 
 from .modes import Mode
 from .params import ParamTable
+from .profile import Profile, ideal
 from .setpoints import Setpoint
 
 # MAV_RESULT
@@ -44,6 +57,20 @@ CONTROL_HZ = 20.0
 FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: skip the checks
 OFFBOARD_MIN_RATE_HZ = 2.0  # PX4 wants setpoints at more than 2 Hz before it enters offboard
 _STILL = Vec3()
+_FREE = (math.nan, math.nan, math.nan)
+HEADING_NOT_STABLE = "Preflight Fail: heading estimate not stable"
+
+
+@dataclass(frozen=True)
+class Gust:
+    """From ``at_s`` (clock time) for ``duration_s``, the air moves at ``velocity`` (ENU m/s) and pushes the vehicle."""
+
+    at_s: float
+    velocity: Vec3
+    duration_s: float
+
+    def active(self, t_s: float) -> bool:
+        return self.at_s <= t_s < self.at_s + self.duration_s
 
 
 @dataclass(frozen=True)
@@ -73,8 +100,26 @@ class Vehicle:
     def __init__(self, origin: Geodetic, params: ParamTable, clock: Callable[[], float],
                  text: Callable[[int, str], None] = lambda severity, message: None,
                  fix_delay_s: float = 3.0, battery_drain_per_s: float = 1.0 / 1500,
-                 on_home: Callable[[], None] = lambda: None):
-        self.frame = Frame(Geodetic(*origin))
+                 on_home: Callable[[], None] = lambda: None, profile: Profile | None = None, seed: int = 0,
+                 gusts: Sequence[Gust] = ()):
+        self.profile = profile = profile if profile is not None else ideal()
+        rng = random.Random(seed)  # this vehicle's own stream: boot draws, then the estimate's
+        origin = Geodetic(*origin)
+        self.true_frame = Frame(origin)  # the configured origin: where the truth is measured
+        lo, hi = profile.home_offset_m
+        offset_m = rng.uniform(lo, hi) if hi > 0 else 0.0
+        # the EKF origin (and so home, and every AMSL altitude reported or commanded) sits above the truth
+        self.frame = Frame(Geodetic(origin.lat_deg, origin.lon_deg, origin.alt_m + offset_m)) if offset_m \
+            else self.true_frame
+        lo, hi = profile.arming_delay_s
+        self.arming_ready_s = rng.uniform(lo, hi) if hi > 0 else 0.0
+        self.control_hz = profile.control_hz
+        self.gusts = tuple(gusts)
+        self._gust_shift = _STILL  # ideal profile: how far the current gust has pushed the plan
+        self.estimator = EstimateError(profile.estimate, random.Random(rng.getrandbits(64))) \
+            if profile.estimate is not None else None
+        self.body = PointMass() if profile.dynamics is not None else None
+        self._est: tuple[Vec3, Vec3] | None = None  # realistic: the estimate at the last tick
         self.params = params
         self.clock = clock
         self.text = text
@@ -102,6 +147,10 @@ class Vehicle:
         self._last_tick = now
         self._cached: Snapshot | None = None
         self._geo: tuple[Vec3, Geodetic] | None = None
+        self._gains_key: tuple | None = None
+        self._gains = profile.dynamics
+        if self.body is not None:
+            self._update_estimate()
 
     # -- state -------------------------------------------------------------
     @property
@@ -129,8 +178,32 @@ class Vehicle:
         return a if a > 0 else None
 
     def state(self, t: float | None = None) -> tuple[Vec3, Vec3]:
-        """(position, velocity) now or at ``t``; never below the ground (the flight stops plans there)."""
+        """(position, velocity) now or at ``t`` as the vehicle knows it (what telemetry reports).
+
+        Ideal: the plan, exactly (never below the ground: the flight stops plans there).
+        Realistic: the estimate at the last control step.
+        """
+        if self._est is not None:
+            return self._est
         return self.flight.state_at(self.clock() if t is None else t)
+
+    def true_state(self, t: float | None = None) -> tuple[Vec3, Vec3]:
+        """(position, velocity) of the true vehicle, local ENU about the configured origin's point."""
+        if self.body is not None:
+            return self.body.position, self.body.velocity
+        return self.flight.state_at(self.clock() if t is None else t)
+
+    def wind(self, t: float) -> Vec3:
+        """The sum of the gusts blowing at ``t``."""
+        w = _STILL
+        for g in self.gusts:
+            if g.active(t):
+                w = w + g.velocity
+        return w
+
+    def arming_blocked(self) -> bool:
+        """The estimator is still settling after boot (realistic profile): PX4 refuses to arm."""
+        return self.clock() < self.arming_ready_s
 
     @property
     def landed_state(self) -> int:
@@ -171,18 +244,27 @@ class Vehicle:
         self._changed()
 
     def _still_here(self, phase: str | None = None) -> None:
+        """At the end of a manoeuvre: stay where the plan ended (in the ideal profile, where the vehicle is)."""
         t = self.clock()
-        p, _ = self.state(t)
+        p, _ = self.flight.state_at(t)
         self._adopt(kin.plan_hold(t, p, _STILL), phase)
 
     def _brake(self, phase: str = "hold", on_end=None) -> None:
         t = self.clock()
         p, v = self.state(t)
+        if self.body is not None:  # PX4 holds where it was when told: the cascade brakes past it and comes back
+            self._adopt(kin.plan_hold(t, p, _STILL), phase, on_end)
+            return
         self._adopt(kin.plan_hold(t, p, v, self.max_accel), phase, on_end)
 
     def _vertical(self, target_z: float, rate_m_s: float, phase: str, on_end) -> None:
         t = self.clock()
         p, _ = self.state(t)
+        if self.body is not None and phase == "takeoff":  # PX4 ramps the climb, and slows near the target
+            start = t if self._armed_at is None else max(t, self._armed_at + self._p("COM_SPOOLUP_TIME"))
+            motion = ramped_climb(start, p, target_z, rate_m_s, self._p("MPC_TKO_RAMP_T"), self._p("MPC_Z_P"))
+            self._adopt(motion, phase, on_end)
+            return
         self._adopt(kin.plan_vertical(t, p, target_z, rate_m_s), phase, on_end)
 
     def _line_speed(self, p0: Vec3, target: Vec3, ground_speed: float) -> float:
@@ -226,6 +308,8 @@ class Vehicle:
         return self.offboard_fresh(min(1.0 / OFFBOARD_MIN_RATE_HZ, self._p("COM_OF_LOSS_T")))
 
     def manual_fresh(self) -> bool:
+        if int(self.params.get("COM_RC_IN_MODE")) == 4:  # stick input disabled
+            return False
         return self.manual is not None and self.clock() - self.manual[0] <= self._p("COM_RC_LOSS_T")
 
     def cannot_run(self, mode: Mode) -> str | None:
@@ -255,6 +339,9 @@ class Vehicle:
         if self.armed:
             return ACCEPTED  # PX4 acknowledges arming an armed vehicle, in the air too, and changes nothing
         if not force:
+            if self.arming_blocked():
+                self.text(CRITICAL, HEADING_NOT_STABLE)
+                return TEMPORARILY_REJECTED  # PX4's commander: arming TRANSITION_DENIED
             reason = None
             if not self.has_fix:
                 reason = "no valid global position (waiting for GPS fix)"
@@ -351,7 +438,10 @@ class Vehicle:
             return TEMPORARILY_REJECTED
         z_min = self._default_takeoff_z()
         z = altitude_amsl_m - self.frame.origin.alt_m if math.isfinite(altitude_amsl_m) else z_min
-        if z < z_min - 0.1 and math.isfinite(altitude_amsl_m):
+        if self.profile.px4_takeoff_words:
+            if z < z_min - 0.1 or not math.isfinite(altitude_amsl_m):
+                self.text(INFO, f"Using default takeoff altitude: {self._p('MIS_TAKEOFF_ALT'):.1f} m")
+        elif z < z_min - 0.1 and math.isfinite(altitude_amsl_m):
             self.text(WARNING, f"Using minimum takeoff altitude: {self._p('MIS_TAKEOFF_ALT'):.2f} m")
         self._enter(Mode.AUTO_TAKEOFF, takeoff_z=max(z, z_min))
         return ACCEPTED
@@ -370,8 +460,11 @@ class Vehicle:
 
     def _takeoff_done(self, t: float) -> None:
         self._takeoff_z = None
-        if self.mode is Mode.AUTO_TAKEOFF:
+        if self.mode is Mode.AUTO_TAKEOFF and self.body is None:
             self._enter(Mode.AUTO_LOITER)
+        elif self.mode is Mode.AUTO_TAKEOFF:  # PX4 holds at the takeoff point, not where the climb has got to
+            self.mode = Mode.AUTO_LOITER
+            self._still_here("hold")
         else:
             self._still_here()
 
@@ -501,7 +594,11 @@ class Vehicle:
         if self.phase == phase and self._velocity is not None and self._velocity.dist(v_cmd) < 1e-9 \
                 and self._goto is None:
             return  # already flying it (or ramping to it)
-        self._adopt(kin.plan_velocity(t, p, v, v_cmd, self.max_accel), phase, velocity=v_cmd)
+        # realistic: the velocity setpoint goes straight to the velocity loop, which limits the acceleration
+        if self.body is not None:
+            self._adopt(kin.plan_velocity(t, p, v_cmd, v_cmd), phase, velocity=v_cmd)
+        else:
+            self._adopt(kin.plan_velocity(t, p, v, v_cmd, self.max_accel), phase, velocity=v_cmd)
 
     def _follow_offboard(self, force: bool = False) -> None:
         sp = self.setpoint
@@ -525,10 +622,11 @@ class Vehicle:
             self._goto = (target, speed)
             return
         kp = self._p("MPC_XY_P")
+        gains = (kp, kp, self._p("MPC_Z_P") if self.body is not None else kp)
         v = []
-        for pos_sp, vel_sp, now in zip(sp.position, sp.velocity, p):
+        for pos_sp, vel_sp, now, k in zip(sp.position, sp.velocity, p, gains):
             ff = vel_sp if math.isfinite(vel_sp) else 0.0
-            v.append(ff + kp * (pos_sp - now) if math.isfinite(pos_sp) else ff)
+            v.append(ff + k * (pos_sp - now) if math.isfinite(pos_sp) else ff)
         self._goto = None
         self._command_velocity(self._limit(Vec3(*v)))
 
@@ -541,13 +639,17 @@ class Vehicle:
         vmax = self._p("MPC_VEL_MANUAL")
         climb = (z - 0.5) * 2.0
         vz = climb * (self._p("MPC_Z_VEL_MAX_UP") if climb > 0 else self._p("MPC_Z_VEL_MAX_DN"))
-        self.yaw = (self.yaw + r * math.radians(150.0) / CONTROL_HZ + math.pi) % (2 * math.pi) - math.pi
+        self.yaw = (self.yaw + r * math.radians(150.0) / self.control_hz + math.pi) % (2 * math.pi) - math.pi
         self._command_velocity(self._limit(Vec3(ve * vmax, vn * vmax, vz)))
 
     # -- the control step ----------------------------------------------------
     def tick(self) -> None:
         t = self.clock()
         dt, self._last_tick = t - self._last_tick, t
+        if self.body is not None:
+            self._fly_body(t, dt)
+        elif self.gusts or self._gust_shift != _STILL:
+            self._push_plan(t, dt)
         if not self.has_fix and t >= self.fix_delay_s:
             self.has_fix = True
             self.text(INFO, "GPS fix acquired, global position valid")
@@ -577,6 +679,79 @@ class Vehicle:
                 self.disarm(reason="auto preflight disarming")
         self._changed()
 
+    # -- the true vehicle ------------------------------------------------------
+    def _cascade_gains(self):
+        key = tuple(self._p(n) for n in ("MPC_XY_P", "MPC_Z_P", "MPC_ACC_HOR", "MPC_XY_VEL_MAX", "MPC_Z_VEL_MAX_UP",
+                                         "MPC_Z_VEL_MAX_DN"))
+        if key != self._gains_key:
+            xy_p, z_p, acc, vmax, up, dn = key
+            self._gains_key = key
+            self._gains = replace(self.profile.dynamics, pos_xy_1_s=xy_p, pos_z_1_s=z_p,
+                                  accel_xy_m_s2=acc if acc > 0 else 100.0, speed_xy_m_s=vmax, speed_up_m_s=up,
+                                  speed_down_m_s=dn)
+        return self._gains
+
+    def _update_estimate(self) -> None:
+        body, est = self.body, self.estimator
+        p, v = body.position, body.velocity
+        if est is not None:
+            p, v = p + est.position_error, v + est.velocity_error
+        self._est = (p, v)
+
+    def _fly_body(self, t: float, dt: float) -> None:
+        """Realistic profile: one step of the cascade flying the true vehicle on the estimate, then a new estimate."""
+        if dt <= 0:
+            return
+        body = self.body
+        if self.in_air and self.armed:
+            ref_p, ref_v = self.flight.state_at(t)
+            position = _FREE if self._velocity is not None else tuple(ref_p)  # velocity plans: no position loop
+            p_est, v_est = self._est
+            body.step(dt, self._cascade_gains(), position, tuple(ref_v), p_est, v_est, self.wind(t))
+        else:  # on the ground, or disarmed in the air (it drops)
+            body.settle(dt, self._p("MPC_LAND_SPEED") if self.armed else 5.0)
+        if self.estimator is not None:
+            self.estimator.step(dt)
+        self._update_estimate()
+
+    def _push_plan(self, t: float, dt: float) -> None:
+        """Ideal profile: a gust moves the plan itself; once it stops, the vehicle flies back to where it was going."""
+        w = self.wind(t)
+        if w != _STILL and dt > 0 and self.in_air:
+            d = w.scale(dt)
+            segs = tuple(kin.Segment(s.t0_s, s.p0 + d, s.v0, s.a, s.t1_s) for s in self.motion.segments)
+            self.flight.fly(kin.Motion(segs))
+            self._gust_shift = self._gust_shift + d
+            self._changed()
+        elif w == _STILL and self._gust_shift != _STILL:
+            shift, self._gust_shift = self._gust_shift, _STILL
+            last = self.motion.segments[-1]
+            resting = last.v0 == _STILL and last.a == _STILL and last.t1_s == math.inf
+            if self.in_air and resting and self._velocity is None and self.phase not in ("land", "fall"):
+                target = last.p0 - shift
+                self._fly_to(target, self.cruise(), self.phase or "hold", self._on_end)
+                if self.phase != "goto":
+                    self._goto = None
+
+    def _offboard_lost(self) -> None:
+        """PX4's offboard-loss reaction (commander's checkModeFallback): COM_OBL_RC_ACT names a mode; a manual
+        mode without manual control falls to the next (Position, Altitude, Stabilized), and a mode that still
+        cannot run ends in Return; Return without home lands."""
+        act = int(self.params.get("COM_OBL_RC_ACT"))
+        what = "no offboard signal"
+        if act == 7:
+            self.text(CRITICAL, f"Failsafe activated: {what}, disarming")
+            self.disarm(force=True, reason="failsafe")
+            return
+        chain = {0: (Mode.POSCTL, Mode.ALTCTL, Mode.STABILIZED), 1: (Mode.ALTCTL, Mode.STABILIZED),
+                 2: (Mode.STABILIZED,), 3: (Mode.AUTO_RTL,), 4: (Mode.AUTO_LAND,), 5: (Mode.AUTO_LOITER,),
+                 6: (Mode.AUTO_LAND,)}.get(act, (Mode.POSCTL, Mode.ALTCTL, Mode.STABILIZED))  # 6: no termination
+        mode = next((m for m in chain if self.cannot_run(m) is None), None)
+        if mode is None:
+            mode = Mode.AUTO_RTL if self.cannot_run(Mode.AUTO_RTL) is None else Mode.AUTO_LAND
+        self.text(CRITICAL, f"Failsafe activated: {what}, switching to {mode.label}")
+        self._enter(mode)
+
     def _failsafe_to(self, action: str, what: str) -> None:
         """``action`` rtl, land or hold; a mode that cannot run falls back to Land, as PX4's does."""
         if action == "rtl" and self.cannot_run(Mode.AUTO_RTL) is None:
@@ -590,7 +765,9 @@ class Vehicle:
 
     def _failsafes(self, t: float) -> None:
         if self.mode is Mode.OFFBOARD and not self.offboard_fresh(self._p("COM_OF_LOSS_T")):
-            if self.armed:
+            if self.armed and self.profile.px4_failsafe_fallbacks:
+                self._offboard_lost()
+            elif self.armed:
                 action = {3: "rtl", 4: "land"}.get(int(self.params.get("COM_OBL_RC_ACT")), "hold")
                 self._failsafe_to(action, "no offboard signal")
             else:
