@@ -10,10 +10,12 @@ import pytest
 from hail_drivers.sim import SimDriver
 from hail import LinkError, Reason, Vec3, clock
 from hail.driver import CAPABILITIES, RunContext, VehicleSpec
+from hail.driver_kit import call_at_run_time
 from hail.errors import CommandRejected
 from hail.model import Refused, plan_velocity
 from hail.testing import Call, ConformanceReport, MockDriver, check_driver
 from hail.testing.conformance import CONNECT_TIMEOUT
+from gps_mock import NoisyGps, Px4Like
 
 FLIGHT_CHECKS = [
     "arms", "takes off to altitude", "goto honours the commanded speed", "velocity command moves the vehicle",
@@ -250,10 +252,62 @@ class ConnectsToNobody(MockDriver):
         await super().connect(timeout_s)
 
 
+class NeverArms(MockDriver):
+    """Refuses every arm command (a preflight check that never passes)."""
+
+    def _arm(self):
+        raise Refused("Preflight Fail: heading estimate not stable")
+
+
+class TakeoffStopsShort(MockDriver):
+    """Stops climbing at half the commanded altitude (as PX4 did when given an altitude below home
+    and took off to its default)."""
+
+    def _take_off(self, altitude_m):
+        super()._take_off(altitude_m / 2)
+
+
+class HoldDriftsAfterSettling(MockDriver):
+    """Stops on hold, then from DRIFT_AFTER_S later creeps away east at DRIFT_M_S (a position
+    controller that lost its reference), until the next command."""
+
+    DRIFT_AFTER_S, DRIFT_M_S = 2.0, 0.6
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._drift: asyncio.TimerHandle | None = None
+
+    def _cancel_drift(self):
+        if self._drift is not None:
+            self._drift.cancel()
+            self._drift = None
+
+    def _carry_out(self, call, effect, after_cancel=False):
+        self._cancel_drift()  # any command ends the drift
+        super()._carry_out(call, effect, after_cancel)
+
+    def _hold(self):
+        super()._hold()
+        if self._flight.in_air:
+            self._drift = call_at_run_time(clock.now() + self.DRIFT_AFTER_S, self._start_drift)
+
+    def _start_drift(self):
+        self._drift = None
+        if self._motion_end is not None:
+            self._motion_end.cancel()
+            self._motion_end = None
+        self._flight.velocity(clock.now(), Vec3(self.DRIFT_M_S, 0.0, 0.0))
+        self._emit()  # still says HOLD
+
+    async def close(self):
+        self._cancel_drift()
+        await super().close()
+
+
 BROKEN = [
     (IgnoresSpeed, "goto honours the commanded speed", "faster than"),
     (Dawdles, "goto honours the commanded speed", "speed not honoured"),
-    (HoldKeepsGoing, "hold stops it", "timed out"),
+    (HoldKeepsGoing, "hold stops it", "after hold: not settled: timed out"),
     (LeaksOnClose, "closes (twice)", "non-HAIL exception leaked: OSError"),
     (LeaksOnConnect, "connects and streams telemetry", "non-HAIL exception leaked: ConnectionRefusedError"),
     (GotoRaisesNative, "goto honours the commanded speed", "DriverError"),
@@ -272,6 +326,9 @@ BROKEN = [
     (CrashesAfterClose, "a command after close raises LinkError", "non-HAIL exception leaked: AttributeError"),
     (HangsOnConnect, CONNECT_TIMEOUT, "connect(2) still waiting after 4 s"),
     (ConnectsToNobody, CONNECT_TIMEOUT, "connect() returned, yet no vehicle answers"),
+    (NeverArms, "arms", "still refused after"),
+    (TakeoffStopsShort, "takes off to altitude", "takeoff stopped at z=1.00 m, the target altitude is 2.00 m"),
+    (HoldDriftsAfterSettling, "hold stops it", "drifted"),
 ]
 
 
@@ -359,3 +416,129 @@ async def test_the_new_broken_drivers_are_really_broken():
     await plain.close()
     with pytest.raises(LinkError, match="driver is closed"):
         await plain.hold()
+
+
+async def test_the_realistic_broken_drivers_are_really_broken():
+    d = await _airborne(TakeoffStopsShort)
+    assert d._snapshot().position.z == pytest.approx(1.0)  # told 2 m
+    await d.close()
+    d = await _airborne(HoldDriftsAfterSettling)
+    await d.goto(Vec3(2, 0, 2), 1.0)
+    await clock.sleep(3)
+    await d.hold()
+    held = d._snapshot().position
+    await clock.sleep(1.5)
+    assert d._snapshot().position == held  # stopped, for a while
+    await clock.sleep(2.5)
+    assert d._snapshot().position.x == pytest.approx(held.x + 1.2)  # then creeps away (2 s at 0.6 m/s)
+    await d.close()
+    with pytest.raises(CommandRejected, match="Preflight Fail"):
+        d = NeverArms.create("x")
+        await d.connect()
+        await clock.sleep(60)
+        await d.arm()
+    await d.close()
+
+
+async def test_the_px4_like_mock_is_noisy_overshoots_brakes_and_refuses_to_arm_at_first():
+    d = Px4Like.create(seed=3)
+    await d.connect()
+    with pytest.raises(CommandRejected, match="heading estimate not stable"):
+        await d.arm()
+    await clock.sleep(Px4Like.ARM_REFUSED_S + 0.1)
+    await d.arm()
+    await d.takeoff(2)
+    await clock.sleep(8)
+    errors_xy, errors_z = [], []
+    for _ in range(400):  # 20 s of samples
+        await clock.sleep(0.05)
+        p, truth = d._snapshot().position, d._flight.position_at(clock.now())
+        errors_xy.append((p - truth).norm_xy())
+        errors_z.append(abs(p.z - truth.z))
+    p95 = lambda xs: sorted(xs)[int(0.95 * len(xs))]  # noqa: E731
+    assert 0.3 < p95(errors_xy) < 0.7 and 0.15 < p95(errors_z) < 0.45  # PX4 SITL: about 0.5 m and 0.2-0.35 m
+    start = d._flight.position_at(clock.now())
+    await d.goto(start + Vec3(4, 0, 0), 1.0)
+    farthest = 0.0
+    for _ in range(150):
+        await clock.sleep(0.05)
+        farthest = max(farthest, d._flight.position_at(clock.now()).x - start.x)
+    assert farthest == pytest.approx(4 + Px4Like.OVERSHOOT_M)
+    await clock.sleep(5)
+    assert d._flight.position_at(clock.now()).x - start.x == pytest.approx(4.0)  # came back
+    await d.set_velocity(Vec3(0, 1, 0))
+    await clock.sleep(2)
+    commanded = d._flight.position_at(clock.now())
+    await d.hold()
+    await clock.sleep(0.5)
+    assert d._flight.position_at(clock.now()).y > commanded.y + 0.2  # braked past it
+    await clock.sleep(5)
+    assert d._flight.position_at(clock.now()).y == pytest.approx(commanded.y)  # and drifted back
+    await d.close()
+
+
+@pytest.mark.parametrize("seed", range(6))
+async def test_a_px4_like_vehicle_passes_noise_overshoot_braking_and_a_slow_arm_included(seed):
+    report = await check_driver(Px4Like.create(seed=seed), raise_on_failure=False)
+    assert report.failed == []
+    assert report.passed == [c for c in ALL_CHECKS if c != CONNECT_TIMEOUT]
+    # arming was refused at first and retried
+    attempts = int(report.measured["arms"].split("armed after ")[1].split(" ")[0])
+    assert attempts > 1
+
+
+async def test_the_report_says_what_each_check_measured():
+    report = await check_driver(MockDriver.create("c1"), unresponsive=silent_mock)
+    assert set(report.durations_s) == set(ALL_CHECKS)
+    assert all(t >= 0 for t in report.durations_s.values())
+    m = report.measured
+    assert "settled at z=2.00 m (target 2.00 m)" in m["takes off to altitude"]
+    assert "cruise 1.00 m/s" in m["goto honours the commanded speed"]
+    assert "fitted velocity (0.00, 1.00, 0.00) m/s" in m["velocity command moves the vehicle"]
+    assert "drifted 0.00 m horizontally" in m["hold stops it"]
+
+
+# Broken drivers flown with a GPS-like estimate: the noise allowance does not hide them.
+NOISY_BROKEN = [
+    (IgnoresSpeed, "goto honours the commanded speed", "faster than"),
+    (Dawdles, "goto honours the commanded speed", "speed not honoured"),
+    (HoldKeepsGoing, "hold stops it", "not settled"),
+    (HoldDriftsAfterSettling, "hold stops it", "drifted"),
+    (TakeoffStopsShort, "takes off to altitude", "takeoff stopped at z="),
+    (VelocityGoesSideways, "velocity command moves the vehicle", "moved north at"),
+    (LandsInTheAir, "lands and reports on ground", "landed at z="),
+    (FliesThroughTheGround, "a downward velocity command ends on the ground", "flew into the ground"),
+    (StaysInAirOnTheGround, "a downward velocity command ends on the ground", "still in the air"),
+    (NeverArms, "arms", "still refused after"),
+]
+
+
+@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("cls, check, why", NOISY_BROKEN, ids=[c.__name__ for c, _, _ in NOISY_BROKEN])
+async def test_a_broken_gps_vehicle_fails_the_named_check(cls, check, why, seed):
+    noisy = type(f"Noisy{cls.__name__}", (cls, NoisyGps), {})
+    report = await check_driver(noisy.create(seed=seed), raise_on_failure=False)
+    failed = dict(report.failed)
+    assert check in failed, report.failed
+    assert why in failed[check], failed[check]
+
+
+async def test_a_takeoff_that_stops_short_fails_naming_both_altitudes():
+    report = await check_driver(TakeoffStopsShort.create("bad"), raise_on_failure=False)
+    why = dict(report.failed)["takes off to altitude"]
+    assert "z=1.00 m" in why and "target altitude is 2.00 m" in why
+    # and nothing flies on from the wrong altitude
+    assert not set(report.passed) & set(FLIGHT_CHECKS[2:])
+
+
+async def test_arming_refused_for_a_while_is_retried_within_the_bound():
+    report = await check_driver(Px4Like.create(seed=0), raise_on_failure=False, arm_timeout_s=2.0)
+    assert "still refused after" in dict(report.failed)["arms"]  # 5 s of refusals, 2 s allowed
+    report = await check_driver(Px4Like.create(seed=0), raise_on_failure=False, arm_timeout_s=10.0)
+    assert "arms" in report.passed
+
+
+async def test_settling_that_never_comes_fails_with_the_figures():
+    report = await check_driver(HoldKeepsGoing.create("bad"), raise_on_failure=False, settle_timeout_s=5)
+    why = dict(report.failed)["hold stops it"]
+    assert "timed out after 5.0 s" in why and "still at 1.00 m/s" in why and "below 0.25 m/s" in why
