@@ -16,6 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationIn
 
 from . import configfile, geometry, registry
 from .errors import ConfigError
+from .layers import launch_altitudes
 from .frames import Frame
 from .types import Geodetic
 
@@ -260,11 +261,12 @@ class Config(_Model):
                               f"({fence.altitude_max_m:g})", "vehicles", i, "start")
         if self.run.autonomy != "when_ready":
             return self
-        launch, n = self.run.launch, len(self.vehicles)
-        # The layer each vehicle that takes off climbs to (Swarm.launch_altitudes); a vehicle placed
-        # above the ground starts airborne and keeps its altitude.
-        layers = [launch.altitude_m + launch.separation_m * (n - 1 - k if launch.highest_first else k)
-                  for k, v in enumerate(self.vehicles) if v.start is None or v.start[2] <= 0]
+        launch = self.run.launch
+        # The layer each vehicle that takes off climbs to; a vehicle placed above the ground starts
+        # airborne and keeps its altitude.
+        plan = launch_altitudes((v.id for v in self.vehicles), launch.altitude_m, launch.separation_m,
+                                launch.highest_first)
+        layers = [plan[v.id] for v in self.vehicles if _takes_off(v)]
         if layers and not (fence.altitude_min_m <= min(layers) and max(layers) <= fence.altitude_max_m):
             raise _Broken(f"the launch layers ({min(layers):g} to {max(layers):g} m) leave the fence's altitude "
                           f"band ({fence.altitude_min_m:g} to {fence.altitude_max_m:g} m)", "run", "launch",
@@ -418,12 +420,35 @@ def parse_config(data: Any, *, check_plugins: bool = True) -> Config:
         if real:
             errors.append(ConfigError("run.clock", f"virtual time needs every driver to be virtual ({', '.join(real)} "
                                       "is real-time)", "virtual", "'auto' or 'real' with real-time drivers"))
+    if cfg is not None and check_plugins and not errors:
+        errors += _layer_errors(cfg)
     if cfg is not None and cfg.run.autonomy == "manual" and cfg.run.clock == "virtual":
         errors.append(ConfigError("run.autonomy", "manual autonomy needs an operator in real time", "manual",
                                   "run.clock 'real' or 'auto' with a real-time driver, or autonomy 'when_ready'"))
     if errors:
         raise _grouped(errors)
     return cfg
+
+
+def _takes_off(v: VehicleConfig) -> bool:
+    return v.start is None or v.start[2] <= 0
+
+
+def _layer_errors(cfg: Config) -> list[ConfigError]:
+    """A launch layer below the height a vehicle's driver needs (a GPS vehicle's: its altitude estimate
+    wanders and its home lies off the origin), found now rather than as a refused takeoff in flight."""
+    lc = cfg.run.launch
+    layers = launch_altitudes((v.id for v in cfg.vehicles), lc.altitude_m, lc.separation_m, lc.highest_first)
+    errors = []
+    for v in filter(_takes_off, cfg.vehicles):
+        cls = registry.load_driver(cfg.driver_of(v))
+        minimum_m = cls.min_height_m(cls.parse_options({**cfg.defaults.options, **v.options}))
+        if layers[v.id] < minimum_m:
+            errors.append(ConfigError(
+                "run.launch", f"{v.id} would fly its layer at {layers[v.id]:g} m, below the {minimum_m:g} m that "
+                f"driver '{cls.name}' needs (its options.min_height_m)", layers[v.id],
+                f"altitude_m and separation_m that put the lowest layer at {minimum_m:g} m or more"))
+    return errors
 
 
 def _valid_parts(data: dict):

@@ -141,6 +141,12 @@ class Driver(abc.ABC):
         return address
 
     @classmethod
+    def min_height_m(cls, options: Any) -> float:
+        """The lowest layer (local z, m) this driver's vehicles may be launched to, given the parsed
+        ``options``: above the origin, where the configuration puts the ground."""
+        return 0.0
+
+    @classmethod
     def parse_options(cls, options: dict) -> Any:
         """Validate ``options`` with ``cls.Options``; errors name the key."""
         if cls.Options is None:

@@ -9,6 +9,7 @@ from typing import Awaitable, Callable, Iterable
 
 from . import clock
 from .errors import CommandRejected, HailError, Reason
+from .layers import launch_altitudes
 from .together import together
 from .vehicle import Vehicle
 
@@ -53,11 +54,7 @@ class Swarm:
 
     def launch_altitudes(self, altitude_m: float, separation_m: float, highest_first: bool = True) -> dict[str, float]:
         """Launch order (dict order) and altitude per vehicle: the first launched flies highest."""
-        n = len(self.vehicles)
-        alts = [altitude_m + separation_m * (n - 1 - k) for k in range(n)]
-        if not highest_first:
-            alts.reverse()
-        return {v.id: a for v, a in zip(self.vehicles, alts)}
+        return launch_altitudes((v.id for v in self.vehicles), altitude_m, separation_m, highest_first)
 
     async def launch(self, altitude_m: float, separation_m: float = 2.0, stagger_s: float = 2.0,
                      highest_first: bool = True, timeout_s: float = 120.0, tolerance_m: float = 0.3,

@@ -9,6 +9,7 @@ import pytest
 
 import hail
 from hail import CommandRejected, Reason, registry
+from hail.config import errors_of
 from hail_drivers.sim import SimDriver
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -65,3 +66,21 @@ def test_a_launch_that_fails_part_way_stops_every_vehicle_it_launched(tmp_path, 
     assert first.telemetry.in_air is in_air
     last = [line for line in (tmp_path / "commands.jsonl").read_text().splitlines() if '"ferry1"' in line][-1]
     assert f'"command": "{on_stop}"' in last and '"accepted": true' in last
+
+
+def test_a_layer_below_the_drivers_minimum_height_is_a_config_error_naming_vehicle_and_minimum():
+    px4 = hail.load_config(ROOT / "examples" / "stigmergy_px4.yaml")  # valid as shipped
+    assert px4.run.launch.altitude_m >= 3.0
+    with pytest.raises(hail.ConfigError) as info:
+        hail.load_config(ROOT / "examples" / "stigmergy_px4.yaml",
+                         {"run.launch.altitude_m": 1.0, "run.launch.separation_m": 1.0})
+    text = "\n".join(str(e) for e in errors_of(info.value))
+    assert "run.launch: ferry2 would fly its layer at 1 m, below the 3 m that driver 'mavsdk' needs" in text
+    assert "ferry1 would fly its layer at 2 m" in text
+    # the option lowers it, per vehicle or for all
+    cfg = hail.load_config(ROOT / "examples" / "stigmergy_px4.yaml",
+                           {"run.launch.altitude_m": 1.0, "run.launch.separation_m": 1.0,
+                            "defaults.options": {"min_height_m": 0.5}})
+    assert cfg.run.launch.altitude_m == 1.0
+    # the simulator has no minimum
+    assert hail.load_config(ROOT / "examples" / "stigmergy.yaml", {"run.launch.altitude_m": 0.1})

@@ -312,9 +312,12 @@ async def test_closing_the_gate_while_offboard_start_is_in_flight_leaves_the_veh
 
 
 def _stigmergy_on_px4(base_port: int, duration_s: float) -> dict:
-    """examples/stigmergy.yaml with nothing changed but the driver, the addresses and the run length."""
+    """examples/stigmergy.yaml with nothing changed but the driver, the addresses and the run length,
+    and the driver's minimum layer height lowered: the ideal emulator's positions are exact, so the
+    flights' 1 m layers are safe on it (on GPS they are not: examples/stigmergy_px4.yaml)."""
     data = yaml.safe_load((EXAMPLES / "stigmergy.yaml").read_text())
     data["defaults"]["driver"] = "mavsdk"
+    data["defaults"]["options"] = {"min_height_m": 0.0}
     for i, v in enumerate(data["vehicles"]):
         v["address"] = f"udpin://127.0.0.1:{base_port + i}"
         v["options"] = {"system_id": i + 1}
@@ -535,3 +538,20 @@ async def test_on_stop_land_lands_both_emulated_px4s():
     for ferry in ("ferry1", "ferry2"):
         last = [r for r in records if r["vehicle"] == ferry and r["accepted"]][-1]
         assert last["command"] == "land"
+
+
+async def test_a_refusals_words_are_the_vehicles_warnings_not_its_chatter():
+    from types import SimpleNamespace
+
+    from hail_drivers.mavsdk.feed import Feed
+    from mavsdk.asyncio.plugins.telemetry import StatusTextType
+
+    feed = Feed(None, LocalFrame(Frame(Geodetic(*ORIGIN))), 1.0, lambda tel: None, lambda up, why: None,
+                lambda mode: None)
+    for severity, text in [(StatusTextType.INFO, "[logger] file: /fs/microsd/log/sess001/log001.ulg"),
+                           (StatusTextType.CRITICAL, "Preflight Fail: heading estimate not stable"),
+                           (StatusTextType.NOTICE, "Mission manager: nothing to do"),
+                           (StatusTextType.WARNING, "Arming denied: resolve system health failures first")]:
+        feed._status_text(SimpleNamespace(type=severity, text=text))
+    assert feed.words_since(float("-inf")) == ("Preflight Fail: heading estimate not stable; "
+                                           "Arming denied: resolve system health failures first")

@@ -11,6 +11,7 @@ from __future__ import annotations
 import asyncio
 import importlib.util
 import logging
+import math
 from typing import AsyncIterator, Callable
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
@@ -24,7 +25,7 @@ from hail.types import Telemetry, Vec3
 from .connection import Connection, parse_url
 from .feed import Feed
 from .local_frame import LocalFrame
-from .results import bounded, translate
+from .results import translate
 from .setpoints import Reference, SetpointStream
 
 log = logging.getLogger(__name__)
@@ -52,6 +53,9 @@ class MavsdkDriver(Driver):
         setpoint_rate_hz: float = Field(20.0, ge=2.0, le=50.0)  # PX4 needs more than 2 Hz
         goto_accel_m_s2: float | None = Field(2.0, gt=0)  # ramp of the goto reference (None: none)
         home_timeout_s: float = Field(3.0, gt=0)  # takeoff waits this long for the home position
+        # the lowest launch layer allowed: GPS altitude wanders by tenths of a metre and a PX4's home may
+        # lie a metre or two off the origin's altitude (SITL: 1 to 1.6 m above it)
+        min_height_m: float = Field(3.0, ge=0)
         # setpoints stream this long before offboard starts: PX4 refuses offboard until one has arrived,
         # and on a lossy link a single setpoint may not
         offboard_lead_s: float = Field(0.2, ge=0)
@@ -68,6 +72,10 @@ class MavsdkDriver(Driver):
     @classmethod
     def parse_address(cls, address: str | None) -> str:
         return parse_url(address)
+
+    @classmethod
+    def min_height_m(cls, options: "MavsdkDriver.Options") -> float:
+        return options.min_height_m
 
     def __init__(self, spec: VehicleSpec, context: RunContext):
         super().__init__(spec, context)
@@ -93,6 +101,9 @@ class MavsdkDriver(Driver):
         self._offboard_seen = False  # the vehicle has reported OFFBOARD since we started it
         self.cancelled_outcome: str | None = None  # of the last call cancelled in flight: accepted/refused/unknown
         self._link = LinkGuard(spec.vehicle_id)
+        self._link_lost = asyncio.Event()  # set while the feed says the link is down
+        self._home_amsl_m: float | None = None  # home as measured at arming: takeoff altitudes count from it
+        self._armed_at_s: float | None = None
 
     # -- lifecycle ---------------------------------------------------------
     async def connect(self, timeout_s: float = 10.0) -> None:
@@ -118,7 +129,8 @@ class MavsdkDriver(Driver):
                           self._on_link, self._on_mode)
         self._feed.start()
         self._stream = SetpointStream(self._offboard, self.local, self.opts.setpoint_rate_hz,
-                                      self.opts.command_timeout_s, lambda: self._feed.yaw_ned_deg)
+                                      self.opts.command_timeout_s, lambda: self._feed.yaw_ned_deg,
+                                      lambda: self._feed.position)
         self._link.connected = True
         # Connected means a position, the local frame and every flag: until then no sample is whole.
         if not await self._until(lambda: self._feed.complete, deadline - loop.time()):
@@ -170,6 +182,10 @@ class MavsdkDriver(Driver):
     # task is cancelled from a callback): the next command, which the agent serialises, takes it on.
     def _on_link(self, up: bool, detail: str) -> None:
         log.warning("%s: link %s: %s", self.vehicle_id, "back" if up else "lost", detail)
+        if up:
+            self._link_lost.clear()
+        else:
+            self._link_lost.set()  # calls waiting for an answer give up now
         if not up and self._offboard_on:
             self._forget_offboard()  # PX4 leaves offboard when the setpoints stop reaching it
 
@@ -213,7 +229,7 @@ class MavsdkDriver(Driver):
         future.add_done_callback(self._inflight.discard)
         self.cancelled_outcome = None
         try:
-            return await bounded(asyncio.shield(future), self.opts.command_timeout_s, command)
+            return await self._answer(future, command)
         except asyncio.CancelledError:
             # The message may be on its way already: before unwinding, wait (bounded) for the vehicle's
             # answer, so that whatever the agent sends next cannot be overtaken by this command's effect.
@@ -231,6 +247,22 @@ class MavsdkDriver(Driver):
                 await clock.sleep(WORDS_WAIT_S)
                 error = translate(exc, command, self._feed.words_since(t0_s), param_set)
             raise error from exc
+
+    async def _answer(self, future: asyncio.Future, command: str):
+        """The call's result. A link that drops meanwhile ends the wait at once: the vehicle cannot
+        answer, and a caller (a safety hold, the run's stop) must not wait out the timeout for it.
+        The call itself finishes on its own thread (it stays in ``_inflight`` until then)."""
+        lost = asyncio.ensure_future(self._link_lost.wait())
+        try:
+            await asyncio.wait({future, lost}, timeout=self.opts.command_timeout_s,
+                               return_when=asyncio.FIRST_COMPLETED)
+        finally:
+            lost.cancel()
+        if future.done():
+            return future.result()
+        if self._link_lost.is_set():
+            raise LinkError(f"{command}: link lost while waiting for the vehicle's answer")
+        raise LinkError(f"{command}: no answer within {self.opts.command_timeout_s:g} s")
 
     async def _leave_offboard(self) -> None:
         self._forget_offboard()
@@ -282,12 +314,24 @@ class MavsdkDriver(Driver):
     async def arm(self) -> None:
         self._check_link("arm")
         await self._call("arm", self._action.arm, effect=lambda: self._feed.armed)
+        self._armed_at_s, self._home_amsl_m = clock.now(), None  # PX4 sets its home as it arms
+
+    async def _home_of_this_flight(self) -> float | None:
+        """The home altitude (AMSL) PX4 set when it armed, measured once: it wanders in flight with
+        the altitude estimate, and a takeoff altitude counted from a later value would wander too."""
+        if self._home_amsl_m is None:
+            since_s = self._armed_at_s if self._armed_at_s is not None and self._feed.armed else -math.inf
+            if await self._until(lambda: self._feed.home_time_s >= since_s, self.opts.home_timeout_s):
+                self._home_amsl_m = self._feed.home_amsl_m
+            else:
+                self._home_amsl_m = self._feed.home_amsl_m  # no update since arming: the one it has
+        return self._home_amsl_m
 
     async def takeoff(self, altitude_m: float) -> None:
         self._check_link("takeoff")
-        if not await self._until(lambda: self._feed.home_amsl_m is not None, self.opts.home_timeout_s):
+        home_amsl_m = await self._home_of_this_flight()
+        if home_amsl_m is None:
             raise CommandRejected(Reason.VEHICLE_REJECTED, "no home position yet", "takeoff")
-        home_amsl_m = self._feed.home_amsl_m
         relative_m = self.context.frame.origin.alt_m + altitude_m - home_amsl_m
         if not relative_m > 0:
             raise CommandRejected(Reason.VEHICLE_REJECTED, f"takeoff altitude {altitude_m:g} m is not above "
@@ -310,7 +354,7 @@ class MavsdkDriver(Driver):
         self._check_link("goto")
         p, v = self._feed.position, self._feed.velocity
         v = v if self._offboard_active() else Vec3()  # a new offboard start begins from standstill
-        await self._fly("goto", lambda t_s: Reference.goto(t_s, p, v, target, speed_m_s, self.opts.goto_accel_m_s2),
+        await self._fly("goto", lambda t_s: Reference.goto(p, v, target, speed_m_s, self.opts.goto_accel_m_s2),
                         target)
 
     async def set_velocity(self, velocity: Vec3) -> None:

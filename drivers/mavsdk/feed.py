@@ -27,6 +27,8 @@ NAN3 = Vec3(math.nan, math.nan, math.nan)
 # exactly the same instant, and speed times that skew is the error.
 FIX_MAX_SPEED_M_S = 0.3
 STATUS_TEXTS_KEPT = 32
+# STATUSTEXT severities (MAVSDK StatusTextType names) that can carry the reason of a refusal
+REASON_SEVERITIES = frozenset({"WARNING", "ERROR", "CRITICAL", "ALERT", "EMERGENCY"})
 # Two autopilots answering as one system id on one link (two SITLs or emulators on one port): MAVSDK
 # merges them, and the position alternates between the two. No multicopter moves this fast, so jumps
 # at this speed, this often, mean two vehicles, not one.
@@ -56,8 +58,9 @@ class Feed:
         self.battery: float | None = None
         self.health_ok = False  # global, local and home position known
         self.home_amsl_m: float | None = None
+        self.home_time_s = -math.inf  # clock.now() of the newest home position
         self.target: Vec3 | None = None  # set by the driver while it flies a goto
-        self.texts: collections.deque[tuple[float, str]] = collections.deque(maxlen=STATUS_TEXTS_KEPT)
+        self.texts: collections.deque[tuple[float, str, str]] = collections.deque(maxlen=STATUS_TEXTS_KEPT)
         self.position_time_s = -math.inf  # clock.now() of the newest global position
         self.heard_s = -math.inf  # clock.now() of the newest message of any kind
         self.connected = False
@@ -209,10 +212,12 @@ class Feed:
     def _home(self, home) -> None:
         if math.isfinite(home.absolute_altitude_m):
             self.home_amsl_m = home.absolute_altitude_m
+            self.home_time_s = clock.now()
 
     def _status_text(self, st) -> None:
-        self.texts.append((clock.now(), st.text))
+        self.texts.append((clock.now(), st.type.name, st.text))
 
     def words_since(self, t_s: float) -> str:
-        """The vehicle's STATUSTEXTs since ``t_s``, joined (the reasons PX4 gives for a refusal)."""
-        return "; ".join(text for when, text in self.texts if when >= t_s)
+        """The vehicle's warnings and errors since ``t_s``, joined: the reasons PX4 gives for a refusal,
+        without the informational chatter (its logger, its mission manager) sent meanwhile."""
+        return "; ".join(text for when, severity, text in self.texts if when >= t_s and severity in REASON_SEVERITIES)

@@ -1,11 +1,10 @@
-"""The offboard setpoint stream: a moving reference the vehicle tracks.
+"""The offboard setpoint stream: what the vehicle is asked to do, renewed every tick.
 
-A goto becomes a reference that travels the straight line at the commanded ground
-speed (the simulator's kinematics plan it, with an acceleration ramp the vehicle can
-follow); every tick sends its position with its velocity as feed-forward, so PX4 flies
-the commanded speed instead of its own cruise speed. A velocity command is a constant
-velocity setpoint. MAVSDK repeats the newest setpoint at 20 Hz by itself; this stream
-moves the reference on at ``rate_hz``.
+A goto is a path follower (``path_follower``): every tick a velocity setpoint along the
+line from where the vehicle is, so PX4's velocity loop flies the commanded speed, then a
+position setpoint at the target once it is close. A velocity command is a constant
+velocity setpoint; holding in offboard is a position setpoint where the vehicle was.
+MAVSDK repeats the newest setpoint at 20 Hz by itself; this stream renews it at ``rate_hz``.
 """
 
 from __future__ import annotations
@@ -19,6 +18,7 @@ from hail import clock
 from hail.types import Vec3
 
 from .local_frame import LocalFrame
+from .path_follower import PathFollower
 
 log = logging.getLogger(__name__)
 
@@ -26,14 +26,16 @@ log = logging.getLogger(__name__)
 class Reference:
     """Where the vehicle should be, and how fast it should move, at each instant."""
 
-    def __init__(self, motion: kin.Motion | None = None, velocity: Vec3 | None = None):
+    def __init__(self, motion: kin.Motion | None = None, velocity: Vec3 | None = None,
+                 follower: PathFollower | None = None):
         self.motion = motion
         self.velocity = velocity
+        self.follower = follower
 
     @classmethod
-    def goto(cls, t_s: float, start: Vec3, start_velocity: Vec3, target: Vec3, speed_m_s: float,
+    def goto(cls, start: Vec3, start_velocity: Vec3, target: Vec3, speed_m_s: float,
              accel_m_s2: float | None) -> "Reference":
-        return cls(motion=kin.plan_goto(t_s, start, start_velocity, target, speed_m_s, accel_m_s2, True))
+        return cls(follower=PathFollower(start, start_velocity, target, speed_m_s, accel_m_s2))
 
     @classmethod
     def hold_at(cls, t_s: float, position: Vec3) -> "Reference":
@@ -51,8 +53,9 @@ class SetpointStream:
     """Sends the reference as offboard setpoints until stopped."""
 
     def __init__(self, offboard, local: LocalFrame, rate_hz: float, call_timeout_s: float,
-                 yaw_ned_deg: Callable[[], float]):
+                 yaw_ned_deg: Callable[[], float], position: Callable[[], Vec3]):
         self._offboard = offboard
+        self._position = position  # the vehicle's latest estimate, local ENU
         self.local = local
         self.period_s = 1.0 / rate_hz
         self.call_timeout_s = call_timeout_s
@@ -104,15 +107,25 @@ class SetpointStream:
             next_s = max(next_s, clock.now())  # after a slow call, do not burst to catch up
 
     async def _send(self, ref: Reference, t_s: float) -> None:
-        from mavsdk.asyncio.plugins.offboard import PositionNedYaw, VelocityNedYaw
+        from mavsdk.asyncio.plugins.offboard import VelocityNedYaw
 
         yaw = self._yaw()
-        if ref.motion is not None:
-            p, v = ref.motion.state_at(t_s)
-            n, e, d = self.local.to_ned(p)
-            await self._offboard.set_position_velocity_ned(PositionNedYaw(n, e, d, yaw),
-                                                          VelocityNedYaw(v.y, v.x, -v.z, yaw))
+        if ref.follower is not None:
+            v = ref.follower.velocity(t_s, self._position())
+            if v is None:  # captured: hold the target
+                await self._position_velocity(ref.follower.target, Vec3(), yaw)
+            else:
+                await self._offboard.set_velocity_ned(VelocityNedYaw(v.y, v.x, -v.z, yaw))
+        elif ref.motion is not None:
+            await self._position_velocity(*ref.motion.state_at(t_s), yaw)
         else:
             v = ref.velocity
             await self._offboard.set_velocity_ned(VelocityNedYaw(v.y, v.x, -v.z, yaw))
         self.sent += 1
+
+    async def _position_velocity(self, p: Vec3, v: Vec3, yaw: float) -> None:
+        from mavsdk.asyncio.plugins.offboard import PositionNedYaw, VelocityNedYaw
+
+        n, e, d = self.local.to_ned(p)
+        await self._offboard.set_position_velocity_ned(PositionNedYaw(n, e, d, yaw),
+                                                      VelocityNedYaw(v.y, v.x, -v.z, yaw))
