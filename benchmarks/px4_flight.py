@@ -31,24 +31,23 @@ import argparse
 import csv
 import json
 import math
-import subprocess
 import sys
 import tempfile
 import time
 from bisect import bisect_right
 from datetime import datetime
+from itertools import pairwise
 from pathlib import Path
 
 import yaml
-
 from _benchutil import print_header
 
 import hail
 from hail.runlog import new_run_folder
 
 ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT / "tests"))
-from px4_harness import Emulator, free_port_range  # noqa: E402  (free ports below the ephemeral range)
+sys.path.insert(0, str(ROOT / "tests"))  # the tests' emulator process and free-port helpers
+from px4_harness import Emulator, free_port_range
 
 EMULATOR_SPACING_M = 5.0  # the emulator boots vehicle i at i * spacing metres east of the origin
 GOTO_ACCEL_M_S2 = 2.0  # the MAVSDK driver's default goto ramp: the simulator's acceleration in --sim
@@ -72,13 +71,6 @@ def on_simulator(data: dict) -> dict:
     data["vehicles"] = [{"id": v["id"], "start": [EMULATOR_SPACING_M * i, 0.0, 0.0]}
                         for i, v in enumerate(data["vehicles"])]
     return data
-
-
-def emulator_flags() -> str:
-    """The emulator's --help text: which of --profile and --truth-log this version takes."""
-    out = subprocess.run([sys.executable, "-m", "hail_drivers.mavsdk.emulator", "--help"], capture_output=True,
-                         text=True, timeout=60)
-    return out.stdout
 
 
 def origin_arg(data: dict) -> str:
@@ -184,7 +176,7 @@ def patrol_figures(params: dict, log_dir: Path, summary: dict) -> None:
     print(f"  {'vehicle':8} {'leg':>7} {'dist m':>7} {'expected s':>10} {'took s':>7} {'ratio':>6}")
     for vid in sorted(arrivals):
         seq = arrivals[vid]
-        for (t0, i0), (t1, i1) in zip(seq, seq[1:]):
+        for (t0, i0), (t1, i1) in pairwise(seq):
             dist = math.dist(waypoints[int(i0)], waypoints[int(i1)])
             expected = dist / speed
             ratios.append((t1 - t0) / expected)
@@ -211,12 +203,16 @@ def speed_table(title: str, samples: list[tuple[float, float]]) -> None:
         return
     speeds = [s for s, _ in samples]
     ratios = [s / c for s, c in samples]
-    above = sum(s > c for s, c in samples) / len(samples)
-    above5 = sum(s > 1.05 * c for s, c in samples) / len(samples)
-    print(f"  {title}: n {len(samples)}; speed p50 {percentile(speeds, 0.5):.3f}, p95 {percentile(speeds, 0.95):.3f}, "
-          f"max {max(speeds):.3f} m/s; speed/commanded p50 {percentile(ratios, 0.5):.3f}, "
-          f"p95 {percentile(ratios, 0.95):.3f}, max {max(ratios):.3f}; above commanded {100 * above:.1f} % "
-          f"(above 1.05x {100 * above5:.1f} %)")
+
+    def above(factor: float) -> str:
+        return f"{100 * sum(s > factor * c for s, c in samples) / len(samples):.1f} %"
+
+    print(f"  {title}: n {len(samples)}")
+    print(f"    speed m/s        p50 {percentile(speeds, 0.5):6.3f}  p95 {percentile(speeds, 0.95):6.3f}  "
+          f"max {max(speeds):6.3f}")
+    print(f"    speed/commanded  p50 {percentile(ratios, 0.5):6.3f}  p95 {percentile(ratios, 0.95):6.3f}  "
+          f"max {max(ratios):6.3f}")
+    print(f"    above commanded: {above(1.0)} (by more than 1 %: {above(1.01)}, by more than 5 %: {above(1.05)})")
 
 
 def flying_window(requests: dict, end_s: float):
@@ -224,7 +220,22 @@ def flying_window(requests: dict, end_s: float):
     return {vid: (reqs[0][0], end_s) for vid, reqs in requests.items() if reqs}
 
 
-def estimated_speeds(log_dir: Path, requests: dict, end_s: float) -> list[tuple[float, float]]:
+def speed_changes(requests: dict) -> dict[str, list[float]]:
+    """Per vehicle, the times its requested speed took a new value (the first request included)."""
+    out = {}
+    for vid, reqs in requests.items():
+        out[vid] = [t for k, (t, v) in enumerate(reqs) if k == 0 or v != reqs[k - 1][1]]
+    return out
+
+
+def settled(changes: list[float], t: float, after_s: float) -> bool:
+    """More than ``after_s`` since the last change of the requested speed before t."""
+    k = bisect_right(changes, t)
+    return k > 0 and t - changes[k - 1] > after_s
+
+
+def estimated_speeds(log_dir: Path, requests: dict, end_s: float) -> list[tuple[float, float, float, str]]:
+    """(ground speed, commanded, t, vehicle) from the run log's states."""
     window = flying_window(requests, end_s)
     out = []
     for rec in read_jsonl(log_dir / "states.jsonl"):
@@ -233,35 +244,86 @@ def estimated_speeds(log_dir: Path, requests: dict, end_s: float) -> list[tuple[
             continue
         c = commanded_at(requests[vid], rec["t"])
         if c:
-            out.append((math.hypot(rec["vx"], rec["vy"]), c))
+            out.append((math.hypot(rec["vx"], rec["vy"]), c, rec["t"], vid))
     return out
 
 
-def true_speeds(truth_csv: Path, ids_by_sysid: dict[int, str], requests: dict, end_s: float,
-                offset_s: float) -> list[tuple[float, float]]:
-    """From the emulator's truth log; ``offset_s``: the run clock's zero on the truth log's clock."""
+def true_rows(truth_csv: Path, ids_by_sysid: dict[int, str], requests: dict, end_s: float, offset_s: float):
+    """Rows of the emulator's truth log while the algorithm flies, with ``t`` on the run's clock
+    (``offset_s``: the run clock's zero on the truth log's clock)."""
     window = flying_window(requests, end_s)
-    out = []
     with open(truth_csv, newline="") as f:
         for row in csv.DictReader(f):
             vid = ids_by_sysid.get(int(row["system_id"]))
             t = float(row["time_s"]) - offset_s
-            if vid not in window or not window[vid][0] <= t <= window[vid][1]:
-                continue
-            c = commanded_at(requests[vid], t)
-            if c:
-                out.append((math.hypot(float(row["vx_m_s"]), float(row["vy_m_s"])), c))
+            if vid in window and window[vid][0] <= t <= window[vid][1]:
+                yield t, vid, row
+
+
+def true_speeds(rows, requests: dict) -> list[tuple[float, float, float, str]]:
+    out = []
+    for t, vid, row in rows:
+        c = commanded_at(requests[vid], t)
+        if c:
+            out.append((math.hypot(float(row["vx_m_s"]), float(row["vy_m_s"])), c, t, vid))
     return out
 
 
-def truth_offset(truth_csv: Path, emulator_wall0: float, run_wall0: float) -> float:
-    """The run clock's zero on the truth log's clock. The truth log stamps rows in seconds since the
-    emulator started (or in Unix time, when the stamps are that large)."""
+def estimate_errors(rows) -> None:
+    """The position estimate's error (what telemetry reported minus the truth), as the truth log has both."""
+    horizontal, vertical = [], []
+    for _, _, row in rows:
+        if row.get("est_x_m") in (None, ""):
+            return
+        horizontal.append(math.hypot(float(row["est_x_m"]) - float(row["x_m"]), float(row["est_y_m"]) - float(row["y_m"])))
+        vertical.append(abs(float(row["est_z_m"]) - float(row["z_m"])))
+    if horizontal:
+        print(f"  position estimate error (estimate - truth): horizontal p50 {percentile(horizontal, 0.5):.3f} "
+              f"p95 {percentile(horizontal, 0.95):.3f} max {max(horizontal):.3f} m; vertical p50 "
+              f"{percentile(vertical, 0.5):.3f} p95 {percentile(vertical, 0.95):.3f} max {max(vertical):.3f} m")
+
+
+def speed_tables(title: str, samples, requests: dict, after_s: float = 3.0) -> None:
+    """All samples, then only those more than ``after_s`` after a change of the requested speed (a new
+    leg's ramp from the old speed is a transient, not a speed the vehicle holds)."""
+    speed_table(title, [(s, c) for s, c, _, _ in samples])
+    changes = speed_changes(requests)
+    if any(len(ch) > 1 for ch in changes.values()):
+        speed_table(f"{title}, more than {after_s:g} s after a change of the requested speed",
+                    [(s, c) for s, c, t, vid in samples if settled(changes[vid], t, after_s)])
+
+
+def truth_offset(truth_csv: Path, log_dir: Path, ids_by_sysid: dict[int, str], guess_s: float) -> tuple[float, float]:
+    """The run clock's zero on the truth log's clock (seconds since the emulator started), refined from
+    ``guess_s`` (the wall-clock difference of the two starts) by matching the estimate the truth log
+    records beside the truth to the positions the run log received: (offset, mean mismatch in m)."""
+    import numpy as np
+
+    est: dict[str, list[tuple[float, float, float]]] = {}
     with open(truth_csv, newline="") as f:
-        first = next(csv.DictReader(f), None)
-    if first is not None and float(first["time_s"]) > 1e9:
-        return run_wall0
-    return run_wall0 - emulator_wall0
+        for row in csv.DictReader(f):
+            vid = ids_by_sysid.get(int(row["system_id"]))
+            if vid is not None:
+                est.setdefault(vid, []).append((float(row["time_s"]), float(row["est_x_m"]), float(row["est_y_m"])))
+    seen: dict[str, list[tuple[float, float, float]]] = {}
+    for rec in read_jsonl(log_dir / "states.jsonl"):
+        if rec["vehicle"] in est and rec["x"] is not None and math.isfinite(rec["x"]):
+            seen.setdefault(rec["vehicle"], []).append((rec["t"], rec["x"], rec["y"]))
+    if not seen:
+        return guess_s, math.nan
+
+    def mismatch(offset_s: float) -> float:
+        errs = []
+        for vid, rows in seen.items():
+            e, r = np.array(est[vid]), np.array(rows)
+            x = np.interp(r[:, 0] + offset_s, e[:, 0], e[:, 1])
+            y = np.interp(r[:, 0] + offset_s, e[:, 0], e[:, 2])
+            errs.append(np.hypot(x - r[:, 1], y - r[:, 2]))
+        return float(np.mean(np.concatenate(errs)))
+
+    candidates = guess_s + np.arange(-1.0, 1.0001, 0.01)
+    best = min(candidates, key=mismatch)
+    return float(best), mismatch(best)
 
 
 # -- main ---------------------------------------------------------------------------------------
@@ -274,6 +336,9 @@ def main() -> int:
     ap.add_argument("--duration", type=float, help="override run.duration_s")
     ap.add_argument("--sim", action="store_true", help="run the equivalent simulator configuration instead")
     ap.add_argument("--log-dir", help="the run log's folder (default runs/px4_flight-<config>-<time>)")
+    ap.add_argument("--boot-wait", type=float, default=None,
+                    help="seconds between the emulator's boot and the run (default: 12 on realistic, whose vehicles "
+                         "refuse to arm for 5-10 s after boot as SITL does; 0 on ideal)")
     ap.add_argument("--progress-s", type=float, default=PROGRESS_EVERY_S, help="progress line every this many s")
     args = ap.parse_args()
 
@@ -299,17 +364,15 @@ def main() -> int:
     else:
         base = free_port_range(n)
         truth_csv = Path(tempfile.mkdtemp(prefix="px4_flight-")) / "truth.csv"
-        emu_args = ["--count", str(n), "--base-port", str(base), origin_arg(data),
-                    "--duration", str(data["run"]["duration_s"] + 300)]
-        flags = emulator_flags()
-        for flag, value in (("--profile", args.profile), ("--truth-log", str(truth_csv))):
-            if flag in flags:
-                emu_args += [flag, value]
-            else:
-                print(f"note: this emulator has no {flag}: run without it")
+        emu_args = ["--count", str(n), "--base-port", str(base), origin_arg(data), "--profile", args.profile,
+                    "--truth-log", str(truth_csv), "--duration", str(data["run"]["duration_s"] + 300)]
         print(f"emulator: python -m hail_drivers.mavsdk.emulator {' '.join(emu_args)}", flush=True)
-        emulator_wall0 = time.time()
         emulator = Emulator(emu_args, count=n)
+        emulator_wall0 = time.time()  # the emulator's clock started just before it printed its vehicles
+        boot_wait_s = args.boot_wait if args.boot_wait is not None else (12.0 if args.profile == "realistic" else 0.0)
+        if boot_wait_s > 0:  # as one starts SITL, then the run: PX4 refuses to arm until its estimator settles
+            print(f"waiting {boot_wait_s:g} s after boot before the run", flush=True)
+            time.sleep(boot_wait_s)
         data = on_emulator(data, base)
     try:
         run = hail.build_run(hail.parse_config(data))
@@ -338,14 +401,21 @@ def main() -> int:
     print("ground speed while the algorithm flies (horizontal), against the commanded speed:")
     if truth_csv is not None and truth_csv.exists() and truth_csv.stat().st_size:
         ids = {i + 1: v["id"] for i, v in enumerate(data["vehicles"])}
-        offset = truth_offset(truth_csv, emulator_wall0, run_wall0)
-        speed_table("TRUE (emulator truth log)", true_speeds(truth_csv, ids, requests, end_s, offset))
+        guess = run_wall0 - emulator_wall0
+        offset, residual_m = truth_offset(truth_csv, log_dir, ids, guess)
+        print(f"  truth log on the run's clock: run t = truth t - {offset:.2f} s (the starts' wall clocks said "
+              f"{guess:.2f} s); the truth log's estimates then match the run log's positions to {residual_m:.3f} m "
+              "on average")
+        rows = list(true_rows(truth_csv, ids, requests, end_s, offset))
+        speed_tables("TRUE (emulator truth log)", true_speeds(rows, requests), requests)
+        estimate_errors(rows)
+        print(f"  truth log: {truth_csv}")
     elif not args.sim:
         print("  TRUE: no truth log written")
     if args.sim:
         print("  the simulator flies the commanded speed exactly (its states are logged at plan changes only)")
     else:
-        speed_table("estimated (run log states)", estimated_speeds(log_dir, requests, end_s))
+        speed_tables("estimated (run log states)", estimated_speeds(log_dir, requests, end_s), requests)
     return 0 if result.stopped_by == "duration" and not result.error else 1
 
 
