@@ -1,4 +1,5 @@
-"""Running ``python -m hail_drivers.mavsdk.emulator`` in tests: the process, free loopback ports, fast streams."""
+"""Running ``python -m hail_drivers.mavsdk.emulator`` in tests: the process, free loopback ports, fast streams,
+the profile."""
 
 from __future__ import annotations
 
@@ -15,6 +16,11 @@ ORIGIN = (47.397742, 8.545594, 488.0)
 # status messages faster than PX4's defaults, so tests see mode changes sooner ('mavlink stream' in PX4 terms)
 FAST = ("--stream", "HEARTBEAT=5", "--stream", "EXTENDED_SYS_STATE=5", "--stream", "SYS_STATUS=5",
         "--stream", "GPS_RAW_INT=5")
+
+
+def profile(name: str) -> tuple[str, ...]:
+    """The emulator's arguments for a profile: ``ideal`` (the default) or ``realistic`` (calibrated on PX4 SITL)."""
+    return ("--profile", name)
 
 
 def udp_port_free(port: int) -> bool:
@@ -56,6 +62,7 @@ class Emulator:
 
     def __init__(self, args: list[str], count: int = 1):
         self.err = tempfile.TemporaryFile(mode="w+")
+        self.started_s = time.monotonic()  # the emulator's clock starts a little later (its imports)
         self.proc = subprocess.Popen([sys.executable, "-m", "hail_drivers.mavsdk.emulator", *args], stdout=subprocess.PIPE,
                                      stderr=self.err, text=True, bufsize=1)
         self.lines: list[str] = []

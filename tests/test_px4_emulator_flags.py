@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+import math
 
 import pytest
 from hypothesis import given, settings, strategies as st
@@ -27,6 +28,12 @@ flag = st.one_of(
     st.tuples(st.just("--stream"), text_number.map(lambda v: f"ATTITUDE={v}")),
     st.tuples(st.just("--origin"), st.lists(text_number, min_size=3, max_size=3).map(",".join)),
     st.tuples(st.just("--start"), st.lists(text_number, min_size=2, max_size=3).map(",".join)),
+    st.tuples(st.just("--profile"), st.sampled_from(["ideal", "realistic", "Realistic", "", "x"])),
+    st.tuples(st.just("--gust"), st.builds(lambda at, v, d: f"{at}:{v}:{d}", text_number,
+                                           st.lists(text_number, min_size=1, max_size=4).map(",".join), text_number)),
+    st.tuples(st.just("--gust"), st.lists(text_number, min_size=1, max_size=4).map(":".join)),
+    # the truth log is only checked here (a directory to write in), never opened
+    st.tuples(st.just("--truth-log"), st.sampled_from(["", "/", ".", "truth.csv", "/nonexistent-dir/t.csv"])),
 )
 
 
@@ -45,13 +52,20 @@ def test_no_flag_value_gives_a_traceback(flags):
     for node in nodes:  # what was accepted is sane
         assert 0 < node.position_hz <= 1000
         assert all(v == v and abs(v) != float("inf") for v in node.params.values())
+        assert node.profile.name in ("ideal", "realistic")
+        for g in node.gusts:
+            assert g.at_s >= 0 and 0 < g.duration_s < math.inf and all(math.isfinite(c) for c in g.velocity)
 
 
 @pytest.mark.parametrize("argv", [["--rate-hz", "inf"], ["--latency-ms", "nan"], ["--duration", "nan"],
                                   ["--param", "MPC_XY_VEL_MAX=-5"], ["--drop-link-after", "nan"],
                                   ["--fix-delay", "inf"], ["--spacing", "nan"], ["--start", "nan,0"],
                                   ["--battery-drain", "-1"], ["--loss", "nan"], ["--max-accel", "inf"],
-                                  ["--stream", "ATTITUDE=inf"], ["--origin", "0,0,nan"], ["--seed", "-1"]])
+                                  ["--stream", "ATTITUDE=inf"], ["--origin", "0,0,nan"], ["--seed", "-1"],
+                                  ["--gust", "1:nan,0:1"], ["--gust", "1:1,0:0"], ["--gust", "1:1,0"],
+                                  ["--gust", "1:1,0,0,0:1"], ["--gust=-1:1,0:1"],
+                                  ["--truth-log", "/nonexistent-dir/t.csv"], ["--truth-log", "/"],
+                                  ["--profile", "realistic", "--rate-hz", "0"]])
 def test_each_bad_number_is_a_usage_error_with_exit_2(argv):
     err = io.StringIO()
     with contextlib.redirect_stderr(err):

@@ -2,10 +2,15 @@
 
 A GNSS-aided estimator reports ``truth + error``. The error is modelled per axis as a
 second-order Gauss-Markov bias (a wandering rate, integrated with a leak: the bias moves
-smoothly and stays bounded) plus white noise on every sample. The velocity estimate
-carries its own small white noise (GNSS Doppler velocity is much better than its
-position). Seeded through the ``random.Random`` it is given, so a run is reproducible
-and each vehicle can have its own stream.
+smoothly and stays bounded) plus white noise on every sample. In motion, a *lead* is
+added: between corrections the estimate runs ahead of the truth along the track (by a
+fraction of the speed), and corrections, at random instants, pull it back within a
+fraction of a second. A controller on the estimate therefore lags its setpoint for
+seconds and catches up in bursts: the true speed is skewed, mostly a little below the
+commanded one with short excursions well above. The velocity estimate carries its own
+small white noise (GNSS Doppler velocity is much better than its position). Seeded
+through the ``random.Random`` it is given, so a run is reproducible and each vehicle
+can have its own stream.
 """
 
 from __future__ import annotations
@@ -34,10 +39,21 @@ class Wander:
 
 
 @dataclass(frozen=True)
+class Lead:
+    """The horizontal estimate running ahead along the track between corrections."""
+
+    fraction: float  # the lead grows at this fraction of the horizontal speed (m per m flown)
+    correct_at_m: tuple[float, float]  # a correction comes when the lead reaches U(lo, hi) metres
+    correction_tau_s: float  # a correction pulls the lead back with this time constant
+    done_within_m: float = 0.02  # a correction ends when the lead is this small
+
+
+@dataclass(frozen=True)
 class EstimateSpec:
     horizontal: Wander  # each of east and north
     vertical: Wander
     velocity_noise_m_s: float = 0.0  # white noise on each velocity component
+    lead: Lead | None = None
 
 
 class _Axis:
@@ -66,6 +82,9 @@ class EstimateError:
         self.rng = rng
         self._axes = (_Axis(spec.horizontal, rng), _Axis(spec.horizontal, rng), _Axis(spec.vertical, rng))
         self._noise = (spec.horizontal.noise_m, spec.horizontal.noise_m, spec.vertical.noise_m)
+        self.lead_e = self.lead_n = 0.0
+        self.correcting = False
+        self._correct_at_m = self._next_correction()
         self.position_error = self._draw_position()
         self.velocity_error = self._draw_velocity()
 
@@ -73,15 +92,33 @@ class EstimateError:
     def bias(self) -> Vec3:
         return Vec3(*(a.bias for a in self._axes))
 
-    def step(self, dt_s: float) -> None:
+    def step(self, dt_s: float, velocity: Vec3 | None = None) -> None:
+        """Advance ``dt_s`` with the vehicle moving at ``velocity`` (ENU m/s; for the lead)."""
         for axis in self._axes:
             axis.step(dt_s, self.rng)
+        lead = self.spec.lead
+        if lead is not None and dt_s > 0:
+            if self.correcting:
+                k = math.exp(-dt_s / lead.correction_tau_s)
+                self.lead_e, self.lead_n = self.lead_e * k, self.lead_n * k
+                self.correcting = math.hypot(self.lead_e, self.lead_n) > lead.done_within_m
+            else:
+                if velocity is not None:
+                    self.lead_e += lead.fraction * velocity.x * dt_s
+                    self.lead_n += lead.fraction * velocity.y * dt_s
+                if math.hypot(self.lead_e, self.lead_n) >= self._correct_at_m:
+                    self.correcting, self._correct_at_m = True, self._next_correction()
         self.position_error = self._draw_position()
         self.velocity_error = self._draw_velocity()
 
+    def _next_correction(self) -> float:
+        lead = self.spec.lead
+        return self.rng.uniform(*lead.correct_at_m) if lead is not None else math.inf
+
     def _draw_position(self) -> Vec3:
         g = self.rng.gauss
-        return Vec3(*(a.bias + (g(0.0, n) if n > 0 else 0.0) for a, n in zip(self._axes, self._noise)))
+        ex, ey, ez = (a.bias + (g(0.0, n) if n > 0 else 0.0) for a, n in zip(self._axes, self._noise))
+        return Vec3(ex + self.lead_e, ey + self.lead_n, ez)
 
     def _draw_velocity(self) -> Vec3:
         s = self.spec.velocity_noise_m_s

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from hail.model.estimate import EstimateSpec, Wander
+from hail.model.estimate import EstimateSpec, Lead, Wander
 from hail.model.response import CascadeGains
 
 
@@ -45,16 +45,19 @@ def realistic() -> Profile:
         position_hz=50.0,
         estimate=EstimateSpec(
             # horizontal: SITL estimate-minus-truth p95 about 0.5 m (per axis sigma 0.2 m: Rayleigh p95 =
-            # 2.45 sigma). The bias moves on a 2 s time scale (its rate on 0.5 s): with the position
-            # controller chasing it, position+velocity setpoints at 0.5 m/s give a true speed p95 of about
-            # 0.72 m/s and peaks of 0.85 to 0.95 m/s (SITL: p95 about 0.75, peaks about 1.0).
-            horizontal=Wander(sigma_m=0.2, tau_s=2.0, rate_tau_s=0.5, noise_m=0.03),
+            # 2.45 sigma), wandering slowly (20 s; its rate on 5 s), plus 3 cm of noise per sample
+            horizontal=Wander(sigma_m=0.21, tau_s=15.0, rate_tau_s=4.0, noise_m=0.03),
             # vertical: SITL error p95 0.2 to 0.35 m, and the altitude (AMSL) wandering about 0.7 m peak to
-            # peak, slowly, over a flight of a few minutes: sigma 0.13 m on a 30 s time scale.
-            vertical=Wander(sigma_m=0.13, tau_s=30.0, rate_tau_s=5.0, noise_m=0.03),
+            # peak, slowly, over a flight of a few minutes: sigma 0.13 m on a 30 s time scale
+            vertical=Wander(sigma_m=0.14, tau_s=20.0, rate_tau_s=5.0, noise_m=0.03),
             # velocity-only offboard setpoints are tracked within a few percent (SITL: true speed p95 well
-            # within 1.1x of the command): the velocity estimate is close to the truth.
+            # within 1.1x of the command): the velocity estimate is close to the truth
             velocity_noise_m_s=0.02,
+            # in motion the estimate runs ahead along the track (15 % of the distance flown) until a correction
+            # (at 0.35 to 0.6 m) pulls it back in 0.3 s: position+velocity setpoints moving at 0.5 m/s make the
+            # true speed exceed 0.5 m/s about 30 % of the time, p95 0.75 m/s, peaks near 0.9 m/s (SITL: 25 to
+            # 38 %, p95 about 0.75, peaks about 1.0: the position controller chases the setpoint)
+            lead=Lead(fraction=0.15, correct_at_m=(0.35, 0.6), correction_tau_s=0.3),
         ),
         dynamics=CascadeGains(
             pos_xy_1_s=0.95,  # MPC_XY_P default

@@ -473,10 +473,16 @@ class Vehicle:
             self._enter(Mode.AUTO_LAND)
         return ACCEPTED
 
-    def _start_landing(self) -> None:
+    def _start_landing(self, at_plan: bool = False) -> None:
+        """Land here; with ``at_plan`` (the end of a return) where the plan ended, as PX4 lands at home."""
         if not self.in_air:
             if self.armed and self._disarm_at is None:
                 self._touched_down(self.clock())
+            return
+        if at_plan and self.body is not None:  # the cascade brakes what speed is left on its own
+            t = self.clock()
+            p, _ = self.flight.state_at(t)
+            self._adopt(kin.plan_vertical(t, p, self.ground_z, self._p("MPC_LAND_SPEED")), "land", self._touched_down)
             return
         _, v = self.state()
         if v.norm_xy() > 0.1 and self.max_accel is not None:
@@ -525,7 +531,7 @@ class Vehicle:
     def _rtl_return(self, z: float) -> None:
         target = Vec3(self.home.x, self.home.y, z)
         self._face(self.state()[0], target)
-        self._fly_to(target, self.cruise(), "rtl_return", lambda t: self._start_landing())
+        self._fly_to(target, self.cruise(), "rtl_return", lambda t: self._start_landing(at_plan=True))
 
     # -- reposition and speed ----------------------------------------------
     def reposition(self, target: Vec3, ground_speed: float = -1.0, yaw_rad: float = math.nan) -> int:
@@ -711,7 +717,7 @@ class Vehicle:
         else:  # on the ground, or disarmed in the air (it drops)
             body.settle(dt, self._p("MPC_LAND_SPEED") if self.armed else 5.0)
         if self.estimator is not None:
-            self.estimator.step(dt)
+            self.estimator.step(dt, body.velocity)
         self._update_estimate()
 
     def _push_plan(self, t: float, dt: float) -> None:
