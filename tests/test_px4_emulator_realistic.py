@@ -518,3 +518,34 @@ async def test_mavsdk_arms_after_the_refusal_takes_off_sees_50_hz_and_a_gust_in_
         assert max(during) - sum(before) / len(before) > 0.5  # pushed east
         assert any(float(r["wind_e_m_s"]) == 2.0 for r in rows)
         assert max(float(r["z_m"]) for r in rows) > 2.0  # flew (true height, about --origin)
+
+
+@pytest.mark.slow
+def test_mavlink_shows_the_refusal_the_raised_origin_and_home_and_50_hz_positions():
+    from pymavlink.dialects.v20 import common as mav
+    from test_px4_emulator import command, connect, drain, emulator, recv, wait_fix  # its loopback helpers
+
+    with emulator(*profile("realistic"), "--seed", "2", fix_delay=0.3) as (emu, (conn,)):
+        connect(conn)
+        wait_fix(conn)
+        conn.mav.command_long_send(1, 1, mav.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+        got = drain(conn, 1.0, ["STATUSTEXT", "COMMAND_ACK"])
+        assert [m.text for m in got if m.get_type() == "STATUSTEXT"] == [HEADING_NOT_STABLE]
+        assert [m.result for m in got if m.get_type() == "COMMAND_ACK"] == [mav.MAV_RESULT_TEMPORARILY_REJECTED]
+        conn.mav.command_long_send(1, 1, mav.MAV_CMD_REQUEST_MESSAGE, 0, mav.MAVLINK_MSG_ID_GPS_GLOBAL_ORIGIN,
+                                   0, 0, 0, 0, 0, 0)
+        origin = recv(conn, "GPS_GLOBAL_ORIGIN", 2)
+        offset_m = origin.altitude / 1000.0 - ORIGIN[2]
+        assert 1.0 <= offset_m <= 1.6
+        positions = drain(conn, 2.0, "LOCAL_POSITION_NED")
+        rate_hz = (len(positions) - 1) / ((positions[-1].time_boot_ms - positions[0].time_boot_ms) / 1000.0)
+        assert 45.0 <= rate_hz <= 55.0, rate_hz
+        assert len({round(p.x, 4) for p in positions}) > 10  # the estimate moves, on the ground too
+        deadline = time.monotonic() + 12.0
+        result = None
+        while result != mav.MAV_RESULT_ACCEPTED and time.monotonic() < deadline:
+            time.sleep(0.5)
+            result = command(conn, mav.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        assert result == mav.MAV_RESULT_ACCEPTED  # after the refusal window (5 to 10 s)
+        home = recv(conn, "HOME_POSITION", 3)
+        assert home.altitude / 1000.0 - ORIGIN[2] == pytest.approx(offset_m, abs=0.45)

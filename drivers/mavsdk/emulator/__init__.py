@@ -9,10 +9,12 @@ latency, a dropped link, denied commands) are injected from the command line.
 
 Modules, one job each: ``modes`` (PX4 custom modes), ``params`` (the parameter
 table), ``setpoints`` (offboard setpoint decoding), ``vehicle`` (PX4's modes,
-failsafes and timers over the shared flight model), ``commands`` (COMMAND_LONG / COMMAND_INT handling),
+failsafes and timers over the shared flight model), ``profile`` (``ideal`` and the
+``realistic`` numbers calibrated on PX4 SITL), ``commands`` (COMMAND_LONG / COMMAND_INT handling),
 ``telemetry`` (the streams and their rates), ``timers`` (bounded periodic
 timers), ``link`` (UDP with fault injection), ``node`` (one vehicle's MAVLink
-endpoint) and ``cli`` (``main``).
+endpoint), ``truthlog`` (``--truth-log``) and ``cli`` (``main``). docs/px4-emulator.md
+describes both profiles.
 """
 
 from .cli import main

@@ -172,8 +172,8 @@ def build_parser() -> argparse.ArgumentParser:
                         "boot, the EKF origin 1.0-1.6 m above --origin, PX4's offboard-loss fallbacks (Return "
                         "without RC), 50 Hz control and positions (seeded by --seed; docs/px4-emulator.md)")
     p.add_argument("--gust", action="append", default=[], metavar="AT_S:VE,VN[,VU]:DURATION_S",
-                   help="from AT_S seconds after start, for DURATION_S seconds, push every TRUE vehicle at this "
-                        "extra ENU velocity in m/s, whatever its controller does (repeatable; gusts add up)")
+                   help="from AT_S seconds after start, for DURATION_S seconds, push every TRUE vehicle in the air at "
+                        "this extra ENU velocity in m/s, whatever its controller does (repeatable; gusts add up)")
     p.add_argument("--truth-log", default=None, metavar="PATH",
                    help="write the TRUE state of every vehicle at each control step as CSV (time_s, system_id, "
                         "x_m, y_m, z_m, vx_m_s, vy_m_s, vz_m_s in local ENU about --origin, then the estimate, "

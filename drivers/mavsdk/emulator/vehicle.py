@@ -3,8 +3,8 @@
 The vehicle is the shared virtual-vehicle model (``hail.model``): a ``Flight`` holds
 armed, in-air, the ground and the analytic ``Motion``, so the emulator agrees with the
 simulator and the mock on arming and ground contact. Every manoeuvre replaces the
-Motion and the state between commands is evaluated from it. A 20 Hz control step
-(``tick``) does what PX4's own loops do: it notices ground contact and a finished
+Motion and the state between commands is evaluated from it. A control step
+(``tick``, 20 Hz; 50 Hz in the realistic profile) does what PX4's own loops do: it notices ground contact and a finished
 manoeuvre (takeoff reached), follows offboard and stick setpoints, runs the failsafes
 (offboard loss, manual control loss) and the auto-disarm timers.
 
