@@ -306,9 +306,13 @@ def test_home_is_one_to_one_and_a_half_metres_above_the_origin_and_the_altitude_
     spans = []
     for seed in (1, 2, 3):
         v, clock, _ = _airborne(realistic(), seed)
-        error = []
-        _run(v, clock, 180.0, each=lambda: error.append(v.snapshot().geodetic.alt_m - ORIGIN[2]
-                                                         - v.true_state()[0].z))
+        error, k = [], [0]
+
+        def each():  # what GLOBAL_POSITION_INT reports, at 5 Hz (a geodetic conversion each)
+            k[0] += 1
+            if k[0] % 10 == 0:
+                error.append(v.snapshot().geodetic.alt_m - ORIGIN[2] - v.true_state()[0].z)
+        _run(v, clock, 180.0, each=each)
         spans.append(max(error) - min(error))
     assert 0.45 <= sum(spans) / len(spans) <= 1.0, spans
     v, clock, _ = _vehicle(ideal())

@@ -709,7 +709,8 @@ class Vehicle:
         if dt <= 0:
             return
         body = self.body
-        if self.in_air and self.armed:
+        spooling = self.phase == "takeoff" and t < self.motion.start_time_s  # the climb has not begun
+        if self.in_air and self.armed and not spooling:
             ref_p, ref_v = self.flight.state_at(t)
             position = _FREE if self._velocity is not None else tuple(ref_p)  # velocity plans: no position loop
             p_est, v_est = self._est
