@@ -35,19 +35,19 @@ from hail import (CommandCancelled, CommandRejected, ConfigError, build_run, Fra
                   Vehicle, VehicleSpec, clock, parse_config, run_async)
 from hail.errors import DriverError  # noqa: E402
 from hail.testing import check_driver  # noqa: E402
-from px4_harness import FAST, ORIGIN, Emulator, free_port_range, udp_port_free  # noqa: E402
+from px4_harness import FAST, ORIGIN, Emulator, free_port_range, profile, udp_port_free  # noqa: E402
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 
 
 @asynccontextmanager
 async def px4(*args: str, count: int = 1, origin=ORIGIN, fix_delay_s: float = 0.2, shared_port: bool = False,
-              **options):
+              profile_name: str = "ideal", **options):
     """``count`` emulated PX4s and, per vehicle, an unconnected MavsdkDriver on its port (or all on one)."""
     base = free_port_range(count)
     emu = Emulator(["--base-port", str(base), "--count", str(count), "--fix-delay", str(fix_delay_s),
-                    "--origin=" + ",".join(map(str, origin)), *FAST, *args, *(["--shared-port"] * shared_port)],
-                   count)
+                    "--origin=" + ",".join(map(str, origin)), *FAST, *profile(profile_name), *args,
+                    *(["--shared-port"] * shared_port)], count)
     context = RunContext(frame=Frame(Geodetic(*origin)))
     ports = [base if shared_port else base + i for i in range(count)]
     drivers = [MavsdkDriver(VehicleSpec(f"px4-{i + 1}", "mavsdk", f"udpin://127.0.0.1:{port}",
@@ -64,15 +64,34 @@ async def px4(*args: str, count: int = 1, origin=ORIGIN, fix_delay_s: float = 0.
         assert all(udp_port_free(base + i) for i in range(count)), "MAVSDK still holds its port"
 
 
-async def _airborne(driver, altitude_m: float = 2.0) -> Vehicle:
+# How closely each emulator profile's estimate shows the vehicle where it was sent: exactly, or within what
+# a GPS estimate's jitter and the realistic profile's lag allow.
+AT_M = {"ideal": 0.05, "realistic": 0.5}
+PROFILES = ["ideal", "realistic"]
+
+
+async def _arm(vehicle: Vehicle, within_s: float = 20.0) -> None:
+    """Arm, retrying while PX4 refuses for its boot-time checks (the realistic profile, as real PX4 does)."""
+    deadline_s = clock.now() + within_s
+    while True:
+        try:
+            return await vehicle.arm()
+        except CommandRejected as exc:
+            if "Preflight Fail" not in exc.detail or clock.now() > deadline_s:
+                raise
+        await clock.sleep(0.5)
+
+
+async def _airborne(driver, altitude_m: float = 2.0, profile_name: str = "ideal") -> Vehicle:
     records: list[dict] = []
     vehicle = Vehicle(driver, on_event=lambda kind, rec: records.append(rec) if kind == "command" else None)
     vehicle.command_records = records
     await vehicle.connect(10)
-    await vehicle.arm()
+    await _arm(vehicle)
     await vehicle.takeoff(altitude_m)
     # takeoff is over when PX4 holds there
-    await vehicle.wait_until(lambda s: s.mode == "HOLD" and abs(s.position.z - altitude_m) < 0.05 and s.ready, 15)
+    at_m = AT_M[profile_name]
+    await vehicle.wait_until(lambda s: s.mode == "HOLD" and abs(s.position.z - altitude_m) < at_m and s.ready, 20)
     return vehicle
 
 
@@ -154,14 +173,15 @@ def test_without_the_mavsdk_package_the_driver_says_what_to_install(monkeypatch)
 
 
 @pytest.mark.realtime
-async def test_check_driver_passes_against_the_emulator():
+@pytest.mark.parametrize("profile_name", PROFILES)
+async def test_check_driver_passes_against_the_emulator(profile_name):
     silent_port = free_port_range(1)  # nothing sends there: no autopilot ever answers
 
     def unresponsive() -> MavsdkDriver:
         return MavsdkDriver(VehicleSpec("silent", "mavsdk", f"udpin://127.0.0.1:{silent_port}"),
                             RunContext(frame=Frame(Geodetic(*ORIGIN))))
 
-    async with px4() as ((driver,), _):
+    async with px4(profile_name=profile_name) as ((driver,), _):
         report = await check_driver(driver, unresponsive=unresponsive, raise_on_failure=False, step_timeout_s=20)
     assert report.ok, report.failed
     assert report.not_applicable == []
@@ -170,31 +190,43 @@ async def test_check_driver_passes_against_the_emulator():
 
 
 @pytest.mark.realtime
-async def test_goto_flies_offboard_at_the_commanded_speed_and_hold_exits_to_px4_hold():
-    async with px4("--param", "MPC_XY_CRUISE=5", "--param", "MPC_XY_VEL_MAX=12") as ((driver,), _):
-        vehicle = await _airborne(driver)
+@pytest.mark.parametrize("profile_name", PROFILES)
+async def test_goto_flies_offboard_at_the_commanded_speed_and_hold_exits_to_px4_hold(profile_name, tmp_path):
+    truth = tmp_path / "truth.csv"
+    async with px4("--param", "MPC_XY_CRUISE=5", "--param", "MPC_XY_VEL_MAX=12", "--truth-log", str(truth),
+                   profile_name=profile_name) as ((driver,), _):
+        vehicle = await _airborne(driver, 3.0, profile_name)
         start = vehicle.state.position
-        target = Vec3(start.x + 6.0, start.y + 3.0, 3.0)
+        target = Vec3(start.x + 12.0, start.y + 6.0, 3.0)
         t0 = clock.now()
         await vehicle.goto(target, 1.5)
         s = await vehicle.wait_until(lambda s: s.mode == "OFFBOARD", 3)
         assert s.target == target
-        speeds = []
-        sub = vehicle.states()
-        async with clock.timeout(15):
-            async for s in sub:
-                speeds.append(s.velocity.norm())
-                if s.position.dist(target) < 0.1:
-                    break
-        sub.close()
+        await vehicle.arrived(target, timeout_s=30, horizontal_m=0.3, vertical_m=AT_M[profile_name] + 0.1)
         took_s = clock.now() - t0
         # not PX4's 5 m/s cruise nor its 12 m/s limit: the commanded 1.5 m/s (plus the ramp and settling)
-        assert 1.4 < max(speeds) < 1.5 * 1.1
         assert start.dist(target) / 1.5 < took_s < start.dist(target) / 1.5 + 4.0
         await vehicle.hold()
         held = await vehicle.wait_until(lambda s: s.mode == "HOLD", 3)
+        await clock.sleep(3.0)  # braking, and on real dynamics the drift back
+        settled = vehicle.state.position
+        assert settled.dist(held.position) < 5 * AT_M[profile_name] + 0.05
         await clock.sleep(1.0)
-        assert vehicle.state.position.dist(held.position) < 0.1 and vehicle.state.mode == "HOLD"
+        assert vehicle.state.position.dist(settled) < 2 * AT_M[profile_name] and vehicle.state.mode == "HOLD"
+    # The true speed (the emulator's truth log), while the goto flew: never much above the commanded 1.5 m/s.
+    true_speeds = _true_speeds(truth, "OFFBOARD")
+    assert len(true_speeds) > 100, "no truth log"
+    assert max(true_speeds) < 1.5 * 1.1
+
+
+def _true_speeds(path, mode: str) -> list[float]:
+    """The true 3-D speeds the emulator's truth log records while the vehicle was in ``mode``."""
+    import csv
+    import math
+
+    with open(path) as f:
+        return [math.sqrt(float(r["vx_m_s"]) ** 2 + float(r["vy_m_s"]) ** 2 + float(r["vz_m_s"]) ** 2)
+                for r in csv.DictReader(f) if r["mode"] == mode]
 
 
 @pytest.mark.realtime
@@ -265,13 +297,15 @@ async def test_a_command_whose_acknowledgement_is_lost_counts_when_the_vehicle_c
 
 
 @pytest.mark.realtime
-async def test_a_dropped_link_is_link_lost_and_the_agent_refuses_algorithm_commands():
-    async with px4("--drop-link-after", "6") as ((driver,), _):
-        vehicle = await _airborne(driver)
+@pytest.mark.parametrize("profile_name", PROFILES)
+async def test_a_dropped_link_is_link_lost_and_the_agent_refuses_algorithm_commands(profile_name):
+    drop_after_s = {"ideal": 6, "realistic": 22}[profile_name]  # the realistic vehicle arms 5-10 s after boot
+    async with px4("--drop-link-after", str(drop_after_s), profile_name=profile_name) as ((driver,), _):
+        vehicle = await _airborne(driver, 3.0, profile_name)
         vehicle.set_autonomy(True)
         here = vehicle.state.position
         await vehicle.agent.goto(Vec3(here.x + 0.5, here.y, here.z), 0.5)
-        lost = await vehicle.wait_until(lambda s: not s.link_ok, 10)
+        lost = await vehicle.wait_until(lambda s: not s.link_ok, 25)
         assert not lost.connected and not vehicle.autonomy
         with pytest.raises(CommandRejected) as err:
             await vehicle.agent.goto(Vec3(here.x + 1, here.y, here.z), 0.5)
@@ -555,3 +589,21 @@ async def test_a_refusals_words_are_the_vehicles_warnings_not_its_chatter():
         feed._status_text(SimpleNamespace(type=severity, text=text))
     assert feed.words_since(float("-inf")) == ("Preflight Fail: heading estimate not stable; "
                                            "Arming denied: resolve system health failures first")
+
+
+@pytest.mark.realtime
+async def test_a_hold_sent_as_the_link_drops_fails_as_link_lost_without_waiting_out_its_timeout():
+    """The hold goes out after the vehicle fell silent but before the link counts as lost: the wait for its
+    answer ends when the link is declared lost, not when the 20 s command timeout runs out."""
+    async with px4("--drop-link-after", "8", command_timeout_s=20.0) as ((driver,), _):
+        vehicle = await _airborne(driver, 3.0)
+        while clock.now() - driver._feed.heard_s < 0.2:  # silent, but not yet for link_timeout_s (1 s)
+            await clock.sleep(0.02)
+        assert driver._feed.connected
+        t0_s = clock.now()
+        with pytest.raises(LinkError) as err:
+            await driver.hold()
+        waited_s = clock.now() - t0_s
+        assert not driver._feed.connected
+    assert "link lost" in str(err.value) or "no answer" in str(err.value)
+    assert waited_s < driver.opts.link_timeout_s + 1.0  # MAVSDK's own retries, or the link declared lost

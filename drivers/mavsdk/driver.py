@@ -227,6 +227,7 @@ class MavsdkDriver(Driver):
         future = asyncio.ensure_future(make_call())
         self._inflight.add(future)
         future.add_done_callback(self._inflight.discard)
+        future.add_done_callback(_retrieved)
         self.cancelled_outcome = None
         try:
             return await self._answer(future, command)
@@ -371,3 +372,10 @@ class MavsdkDriver(Driver):
             await self._call("hold", self._offboard.stop, effect=self._mode_is("HOLD"))  # MAVSDK: PX4 to Hold
         else:
             await self._call("hold", self._action.hold, effect=self._mode_is("HOLD"))
+
+
+def _retrieved(future: asyncio.Future) -> None:
+    """Mark an abandoned call's outcome as seen: the caller stopped waiting (a lost link, a timeout), and
+    asyncio would otherwise report it from the garbage collector, wherever that happens to run."""
+    if not future.cancelled():
+        future.exception()
