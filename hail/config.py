@@ -188,6 +188,8 @@ class LaunchConfig(_Model):
     highest_first: bool = True  # the paper launched the higher vehicle first (downwash)
     timeout_s: float = Field(default=120.0, gt=0, le=MAX_WAIT_S)
     tolerance_m: float = Field(default=0.3, gt=0, le=MAX_COORD_M)
+    # a vehicle that refuses to arm is asked again for this long (PX4 refuses for seconds after boot)
+    arm_timeout_s: float = Field(default=30.0, ge=0, le=MAX_WAIT_S)
 
 
 class LogConfig(_Model):

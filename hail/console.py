@@ -208,7 +208,8 @@ class OperatorConsole:
         if cmd == "launch":
             lc = self.cfg.run.launch
             plan = await self.swarm.launch(lc.altitude_m, lc.separation_m, lc.stagger_s, lc.highest_first,
-                                           lc.timeout_s, lc.tolerance_m, autonomy=False)
+                                           lc.timeout_s, lc.tolerance_m, autonomy=False,
+                                           arm_timeout_s=lc.arm_timeout_s)
             return "launched: " + ", ".join(f"{k} at {a:g} m" for k, a in plan.items())
         if cmd in ("hold", "land"):
             for v in self._targets(args):

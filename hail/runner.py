@@ -155,7 +155,7 @@ async def run_async(config: Config | Run, *, log_dir: str | Path | None = None, 
         if cfg.run.autonomy == "when_ready":
             launch = cfg.run.launch
             await swarm.launch(launch.altitude_m, launch.separation_m, launch.stagger_s, launch.highest_first,
-                               launch.timeout_s, launch.tolerance_m)
+                               launch.timeout_s, launch.tolerance_m, arm_timeout_s=launch.arm_timeout_s)
         algo_task = loop.create_task(algorithm.run(the_run.context), name="hail-algorithm")
         remaining_s = max(0.0, cfg.run.duration_s - clock.now())
         done, _ = await asyncio.wait({algo_task}, timeout=remaining_s)

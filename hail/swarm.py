@@ -58,10 +58,10 @@ class Swarm:
 
     async def launch(self, altitude_m: float, separation_m: float = 2.0, stagger_s: float = 2.0,
                      highest_first: bool = True, timeout_s: float = 120.0, tolerance_m: float = 0.3,
-                     autonomy: bool = True) -> dict[str, float]:
+                     autonomy: bool = True, arm_timeout_s: float = 30.0) -> dict[str, float]:
         """Arm and take off one by one, ``stagger_s`` apart; wait until every vehicle holds its
         layer; then switch Autonomy Mode on for all (if ``autonomy``). Airborne vehicles are left
-        where they are."""
+        where they are. A vehicle that refuses to arm is asked again for ``arm_timeout_s``."""
         plan = self.launch_altitudes(altitude_m, separation_m, highest_first)
         climbing = []
         first_launch_s = None
@@ -77,7 +77,7 @@ class Swarm:
             else:
                 await clock.sleep_until(first_launch_s + stagger_s * len(climbing))
             v.layer_m = plan[v.id]
-            await v.arm()
+            await _arm(v, arm_timeout_s)
             await v.takeoff(plan[v.id])
             climbing.append(v)
 
@@ -115,3 +115,19 @@ class Swarm:
                     for w in self.vehicles:
                         w.set_autonomy(False)
                 raise
+
+
+ARM_RETRY_S = 1.0
+
+
+async def _arm(v: Vehicle, within_s: float) -> None:
+    """Arm, asking again while the vehicle refuses: an autopilot refuses for its preflight checks for
+    a while after boot (PX4: "Preflight Fail: heading estimate not stable"), then arms."""
+    deadline_s = clock.now() + within_s
+    while True:
+        try:
+            return await v.arm()
+        except CommandRejected as exc:
+            if exc.reason is not Reason.VEHICLE_REJECTED or clock.now() + ARM_RETRY_S > deadline_s:
+                raise
+        await clock.sleep(ARM_RETRY_S)

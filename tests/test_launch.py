@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 
 import hail
-from hail import CommandRejected, Reason, registry
+from hail import CommandRejected, Reason, clock, registry
 from hail.config import errors_of
 from hail_drivers.sim import SimDriver
 
@@ -21,6 +21,15 @@ class StopsShort(SimDriver):
 
     async def takeoff(self, altitude_m: float) -> None:
         await super().takeoff(altitude_m - SHORT_M)
+
+
+class PreflightChecks(SimDriver):
+    """Refuses to arm for its first 7 s, as PX4 does after boot, with PX4's words."""
+
+    async def arm(self) -> None:
+        if clock.now() < 7.0:
+            raise CommandRejected(Reason.VEHICLE_REJECTED, "Preflight Fail: heading estimate not stable", "arm")
+        await super().arm()
 
 
 class RefusesSecondTakeoff(SimDriver):
@@ -36,6 +45,7 @@ class RefusesSecondTakeoff(SimDriver):
 def drivers():
     registry.register(registry.DRIVERS, "stops-short", StopsShort)
     registry.register(registry.DRIVERS, "refuses-second-takeoff", RefusesSecondTakeoff)
+    registry.register(registry.DRIVERS, "preflight-checks", PreflightChecks)
 
 
 @pytest.mark.parametrize("example, overrides", [
@@ -84,3 +94,16 @@ def test_a_layer_below_the_drivers_minimum_height_is_a_config_error_naming_vehic
     assert cfg.run.launch.altitude_m == 1.0
     # the simulator has no minimum
     assert hail.load_config(ROOT / "examples" / "stigmergy.yaml", {"run.launch.altitude_m": 0.1})
+
+
+@pytest.mark.parametrize("arm_timeout_s, ok", [(30.0, True), (5.0, False)])
+def test_the_launch_asks_again_while_a_vehicle_refuses_to_arm_for_a_while(tmp_path, arm_timeout_s, ok):
+    cfg = hail.load_config(ROOT / "examples" / "patrol.yaml", {"defaults.driver": "preflight-checks",
+                                                               "run.duration_s": 120,
+                                                               "run.launch.arm_timeout_s": arm_timeout_s})
+    result = hail.run(cfg, log_dir=tmp_path)
+    if ok:
+        assert result.stopped_by == "duration" and result.error is None
+        assert result.recorder.series("waypoint")  # they patrolled
+    else:
+        assert result.stopped_by == "error" and "Preflight Fail: heading estimate not stable" in result.error
