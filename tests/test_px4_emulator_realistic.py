@@ -225,6 +225,20 @@ def test_point_mass_brakes_past_a_step_with_the_lag_and_not_without():
     assert with_lag[0] > without[0] + 0.2  # the lag is what carries it about a metre past
 
 
+def test_the_vehicle_tilts_to_accelerate_and_the_ideal_one_stays_level():
+    v, clock, _ = _airborne(realistic())
+    go = lambda: v.on_setpoint(Setpoint(clock(), FREE, (0.0, 3.0, 0.0), 0.0))  # noqa: E731 - north, facing north
+    go()
+    assert v.set_mode(Mode.OFFBOARD) == ACCEPTED
+    _run(v, clock, 0.3, every=go)
+    roll, pitch = v.tilt()
+    assert math.degrees(pitch) < -5.0 and abs(math.degrees(roll)) < 3.0  # nose down to speed up north
+    _run(v, clock, 5.0, every=go)
+    assert abs(math.degrees(v.tilt()[1])) < 2.0  # level at a steady speed
+    v, clock, _ = _airborne(ideal())
+    assert v.tilt() == (0.0, 0.0)
+
+
 # -- 3. takeoff ------------------------------------------------------------------------------------------
 
 

@@ -186,11 +186,20 @@ class Telemetry:
         return (self.vehicle.yaw + math.pi) % (2 * math.pi) - math.pi
 
     def attitude(self):
-        return self.m.attitude_encode(self._ms(), 0.0, 0.0, self._yaw(), 0.0, 0.0, 0.0)
+        roll, pitch = self.vehicle.tilt()
+        return self.m.attitude_encode(self._ms(), roll, pitch, self._yaw(), 0.0, 0.0, 0.0)
 
     def attitude_quaternion(self):
         y = self._yaw()
-        return self.m.attitude_quaternion_encode(self._ms(), math.cos(y / 2), 0.0, 0.0, math.sin(y / 2), 0.0, 0.0, 0.0)
+        roll, pitch = self.vehicle.tilt()
+        if roll == 0.0 and pitch == 0.0:
+            return self.m.attitude_quaternion_encode(self._ms(), math.cos(y / 2), 0.0, 0.0, math.sin(y / 2), 0.0, 0.0,
+                                                     0.0)
+        cr, sr, cp, sp, cy, sy = (math.cos(roll / 2), math.sin(roll / 2), math.cos(pitch / 2), math.sin(pitch / 2),
+                                  math.cos(y / 2), math.sin(y / 2))
+        return self.m.attitude_quaternion_encode(self._ms(), cr * cp * cy + sr * sp * sy, sr * cp * cy - cr * sp * sy,
+                                                 cr * sp * cy + sr * cp * sy, cr * cp * sy - sr * sp * cy, 0.0, 0.0,
+                                                 0.0)
 
     def battery_status(self):
         s = self.vehicle.snapshot()

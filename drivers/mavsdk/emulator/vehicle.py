@@ -188,10 +188,20 @@ class Vehicle:
         return self.flight.state_at(self.clock() if t is None else t)
 
     def true_state(self, t: float | None = None) -> tuple[Vec3, Vec3]:
-        """(position, velocity) of the true vehicle, local ENU about the configured origin's point."""
+        """(position, velocity) of the true vehicle, local ENU about its boot point (z = 0 on the ground)."""
         if self.body is not None:
             return self.body.position, self.body.velocity
         return self.flight.state_at(self.clock() if t is None else t)
+
+    def tilt(self) -> tuple[float, float]:
+        """(roll, pitch) in radians: a multicopter tilts to accelerate (realistic profile; level otherwise)."""
+        if self.body is None:
+            return 0.0, 0.0
+        b = self.body
+        c, s = math.cos(self.yaw), math.sin(self.yaw)
+        forward, right = c * b.ay + s * b.ax, -s * b.ay + c * b.ax  # NED heading: north (y) is 0
+        g = 9.81
+        return math.atan2(right, g), -math.atan2(forward, g)
 
     def wind(self, t: float) -> Vec3:
         """The sum of the gusts blowing at ``t``."""
