@@ -1,0 +1,1 @@
+"""Crazyflie through Bitcraze's cflib (radio:// and udp:// links)."""
