@@ -334,6 +334,8 @@ def main() -> int:
     ap.add_argument("config", help="an example configuration, e.g. examples/stigmergy_px4.yaml")
     ap.add_argument("--profile", choices=["ideal", "realistic"], default="ideal", help="the emulator's profile")
     ap.add_argument("--duration", type=float, help="override run.duration_s")
+    ap.add_argument("--emulator-seed", type=int, default=0,
+                    help="the emulator's --seed (the realistic profile's draws: boot delays, home offset, estimate error)")
     ap.add_argument("--sim", action="store_true", help="run the equivalent simulator configuration instead")
     ap.add_argument("--log-dir", help="the run log's folder (default runs/px4_flight-<config>-<time>)")
     ap.add_argument("--boot-wait", type=float, default=None,
@@ -365,7 +367,8 @@ def main() -> int:
         base = free_port_range(n)
         truth_csv = Path(tempfile.mkdtemp(prefix="px4_flight-")) / "truth.csv"
         emu_args = ["--count", str(n), "--base-port", str(base), origin_arg(data), "--profile", args.profile,
-                    "--truth-log", str(truth_csv), "--duration", str(data["run"]["duration_s"] + 300)]
+                    "--seed", str(args.emulator_seed), "--truth-log", str(truth_csv),
+                    "--duration", str(data["run"]["duration_s"] + 300)]
         print(f"emulator: python -m hail_drivers.mavsdk.emulator {' '.join(emu_args)}", flush=True)
         emulator = Emulator(emu_args, count=n)
         emulator_wall0 = time.time()  # the emulator's clock started just before it printed its vehicles
