@@ -44,6 +44,7 @@ STOP_TIMEOUT_S = 20.0  # from the brake to a standstill
 STOPPED_M_S = 0.3  # a braked vehicle is still (a noisy velocity estimate is not quite zero)
 LEG_SLACK_S = 15.0  # a recovery leg may take this much longer than distance / speed
 LEG_FACTOR = 2.0
+LEG_MIN_TOLERANCE_M = 0.3  # a recovery leg is flown to within half the inset, or this
 # The phases in which the autopilot flies the vertical on its own (climb and descent rates), and
 # a vehicle rises from or sinks to the ground through the bottom of the altitude band.
 _VERTICAL_OWN = frozenset({"takeoff", "land"})
@@ -88,6 +89,24 @@ def _clearance_m(polygon, x: float, y: float) -> tuple[float, float, float]:
         if d < best:
             best, bx, by = d, qx, qy
     return best, bx, by
+
+
+def _half_planes(polygon) -> tuple[tuple[float, float, float], ...]:
+    """(nx, ny, k) per edge of a convex polygon: nx * x + ny * y - k is the signed distance of
+    (x, y) from the edge's line, positive inside."""
+    from .geometry import signed_area
+
+    sign = 1.0 if signed_area(polygon) >= 0 else -1.0
+    out = []
+    n = len(polygon)
+    for i in range(n):
+        (x1, y1), (x2, y2) = polygon[i], polygon[(i + 1) % n]
+        length = math.hypot(x2 - x1, y2 - y1)
+        if length == 0:
+            continue
+        nx, ny = -(y2 - y1) / length * sign, (x2 - x1) / length * sign
+        out.append((nx, ny, nx * x1 + ny * y1))
+    return tuple(out)
 
 
 def _inward_normal(polygon, qx: float, qy: float) -> tuple[float, float]:
@@ -183,7 +202,10 @@ class SafetyMonitor:
         self._v = vehicle
         self.settings = s = settings
         lim = vehicle.bounds.limits
-        self._fence = vehicle.bounds.geofence
+        self._fence = fence = vehicle.bounds.geofence
+        # A convex fence: per edge its inward unit normal and offset, so that one pass over the edges
+        # gives both "inside" and the clearance (the least signed distance to an edge's line).
+        self._half_planes = _half_planes(fence.polygon) if fence is not None and fence.convex else None
         self._h_limit = lim.max_speed_m_s
         self._v_limit = lim.max_vertical_speed_m_s
         self._h_trip = lim.max_speed_m_s + s.speed_margin_m_s  # inf without a limit
@@ -229,9 +251,9 @@ class SafetyMonitor:
 
     # -- watching --------------------------------------------------------------
     def on_sample(self, tel: Telemetry) -> None:
-        if not self.watching:
-            return
-        if not (tel.in_air and tel.position_known and tel.connected):
+        if not (self.watching and tel.in_air and tel.position_known and tel.connected):
+            if not self.watching:
+                return
             # On the ground (or blind) nothing can be brought back.
             if self._fence_win.since_s is not None or self._speed_win.since_s is not None:
                 self._fence_win.clear()
@@ -243,6 +265,9 @@ class SafetyMonitor:
         own_vertical = self._v.last_motion in _VERTICAL_OWN
         fast = self._too_fast(tel.velocity, own_vertical)
         out = self._fence is not None and self._outside(tel.position, own_vertical)
+        if not (fast or out or self._suppressed or self._braking or self._speed_win.since_s is not None
+                or self._fence_win.since_s is not None):
+            return  # the usual sample: within bounds, nothing pending
         if self._suppressed or self._braking:
             if fast or out:
                 return
@@ -274,9 +299,18 @@ class SafetyMonitor:
                     return False
                 self._fence_value = z_out
                 return True
-        zc = min(max(p.z, fence.altitude_min_m), fence.altitude_max_m)
-        c, _, _ = _clearance_m(fence.polygon, p.x, p.y)
-        if fence.contains((p.x, p.y, zc)):
+        planes = self._half_planes
+        if planes is not None:
+            x, y = p.x, p.y
+            c = min(nx * x + ny * y - k for nx, ny, k in planes)
+            inside = c >= -1e-9
+            if not inside:
+                c = _clearance_m(fence.polygon, x, y)[0]
+        else:
+            zc = min(max(p.z, fence.altitude_min_m), fence.altitude_max_m)
+            c = _clearance_m(fence.polygon, p.x, p.y)[0]
+            inside = fence.contains((p.x, p.y, zc))
+        if inside:
             r = c + trip_m
             self._safe_xy = (p.x, p.y, r * r)
             d = z_out
@@ -441,7 +475,8 @@ class SafetyMonitor:
             return
         speed = self._speed_to(here, goal)
         await v.safety_command(lambda: v.orders.goto(goal, speed))
-        tol = self.settings.recovery_tolerance_m
+        # Closer than "back" needs: the hold that follows must not stop it short, on the fence's edge.
+        tol = min(self.settings.recovery_tolerance_m, max(self.settings.recovery_inset_m / 2, LEG_MIN_TOLERANCE_M))
         await v.wait_until(lambda s: s.position.dist(goal) <= tol, dist / speed * LEG_FACTOR + LEG_SLACK_S)
 
     async def _back(self, goal: Vec3 | None) -> None:

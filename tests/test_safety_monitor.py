@@ -6,6 +6,7 @@ normally near the edge; the persistence windows; the operator takes over."""
 from __future__ import annotations
 
 import asyncio
+import csv
 import json
 import math
 
@@ -215,6 +216,21 @@ def test_no_trip_for_a_vehicle_flying_normally_up_to_the_fence_edge(plugins, tmp
     assert len(result.recorder.series("leg", "a")) >= 4
     assert events_of(tmp_path, "safety_trip") == []
     assert max(s["x"] for s in read_log(tmp_path, "states")) == pytest.approx(X_MAX_M, abs=0.5)
+
+
+def test_a_trip_is_in_the_csv_run_log_with_its_measured_value_in_the_detail(plugins, tmp_path):
+    cfg = config(options={"overshoot_m": 8.0}, log_dir=str(tmp_path))
+    log = cfg.run.log.model_copy(update={"format": "csv"})
+    cfg = cfg.model_copy(update={"run": cfg.run.model_copy(update={"log": log})})
+    assert hail.run(cfg).stopped_by == "duration"
+    with open(tmp_path / "events.csv") as f:
+        rows = list(csv.DictReader(f))
+    trip = [r for r in rows if r["event"] == "safety_trip"][0]
+    assert trip["detail"].startswith("3.00 m outside the geofence at (23.0, 0.0, 10.0)")  # the CSV keeps the detail
+    assert [r["event"] for r in rows if r["event"].startswith("safety")] == \
+        ["safety_trip", "safety_recovery", "safety_recovered"]
+    with open(tmp_path / "commands.csv") as f:
+        assert [r["command"] for r in csv.DictReader(f) if r["path"] == "safety"] == ["hold", "goto", "hold"]
 
 
 def test_the_monitor_can_be_turned_off(plugins, tmp_path):
