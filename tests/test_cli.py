@@ -84,7 +84,7 @@ def test_validate_ok(tmp_path):
 
 def test_validate_unknown_driver(tmp_path):
     line = assert_one_line_error(hail_in_process("validate", DATA / "unknown_driver.yaml", cwd=tmp_path))
-    assert line == "hail: error: vehicles[1].driver: unknown driver 'simm' (expected one of: mavsdk, mock, sim)"
+    assert line == "hail: error: vehicles[1].driver: unknown driver 'simm' (expected one of: crazyflie, mavsdk, mock, sim)"
 
 
 @pytest.mark.parametrize("mutate, fragment", [
@@ -118,7 +118,7 @@ def test_validate_lists_every_error_one_line_each(tmp_path, example):
                                    "polygon")
         assert lines[1].startswith("hail: error: run.duration_s: bad value -5 (expected ")
         assert lines[2] == ("hail: error: vehicles[1].driver: unknown driver 'simm' "
-                            "(expected one of: mavsdk, mock, sim)")
+                            "(expected one of: crazyflie, mavsdk, mock, sim)")
         assert not any("more error" in line for line in lines)
 
 
@@ -161,7 +161,7 @@ def test_usage_errors_exit_2(tmp_path):
     proc = hail_in_process("run", EXAMPLE, "--duration", "soon", cwd=tmp_path)
     assert proc.returncode == 2 and "invalid float value" in proc.stderr
     line = assert_one_line_error(hail_in_process("run", EXAMPLE, "--driver", "simm", cwd=tmp_path))
-    assert line == "hail: error: defaults.driver: unknown driver 'simm' (expected one of: mavsdk, mock, sim)"
+    assert line == "hail: error: defaults.driver: unknown driver 'simm' (expected one of: crazyflie, mavsdk, mock, sim)"
 
 
 # -- drivers ----------------------------------------------------------------------------

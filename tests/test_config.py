@@ -171,7 +171,7 @@ def test_unknown_driver_lists_the_known_ones(base):
     err = error_of(base)
     assert isinstance(err, PluginNotFound)
     assert err.path == "vehicles[1].driver"
-    assert str(err) == "vehicles[1].driver: unknown driver 'simm' (expected one of: mavsdk, mock, sim)"
+    assert str(err) == "vehicles[1].driver: unknown driver 'simm' (expected one of: crazyflie, mavsdk, mock, sim)"
     assert err.value == "simm"
 
 
@@ -269,7 +269,7 @@ def test_every_error_is_listed_including_the_plugins(base):
     assert len(lines) == 5, lines
     assert lines[0].startswith("world.geofence.polygon: vertices 0 and 1 are the same point (0, 0)")
     assert lines[1].startswith("run.duration_s: bad value -1 (expected ")
-    assert lines[2] == "vehicles[1].driver: unknown driver 'simm' (expected one of: mavsdk, mock, sim)"
+    assert lines[2] == "vehicles[1].driver: unknown driver 'simm' (expected one of: crazyflie, mavsdk, mock, sim)"
     assert lines[3].startswith("vehicles[2].options.max_accel_m_s2: bad value -1 (expected ")
     assert lines[4].startswith("algorithm.params.speed_m_s: bad value 'fast' (expected ")
     assert all("\n" not in line for line in lines)
@@ -427,7 +427,7 @@ def test_directory_instead_of_file(tmp_path):
 
 
 def test_unknown_driver_file():
-    with pytest.raises(ConfigError, match=r"^vehicles\[1\]\.driver: unknown driver 'simm' \(expected one of: mavsdk, mock, sim\)$"):
+    with pytest.raises(ConfigError, match=r"^vehicles\[1\]\.driver: unknown driver 'simm' \(expected one of: crazyflie, mavsdk, mock, sim\)$"):
         load_config(DATA / "unknown_driver.yaml")
 
 
