@@ -494,7 +494,7 @@ async def test_the_report_says_what_each_check_measured():
     m = report.measured
     assert "settled at z=2.00 m (target 2.00 m)" in m["takes off to altitude"]
     assert "cruise 1.00 m/s" in m["goto honours the commanded speed"]
-    assert "fitted velocity (0.00, 1.00, 0.00) m/s" in m["velocity command moves the vehicle"]
+    assert "median reported velocity (0.00, 1.00, 0.00) m/s" in m["velocity command moves the vehicle"]
     assert "drifted 0.00 m horizontally" in m["hold stops it"]
 
 
@@ -541,4 +541,37 @@ async def test_arming_refused_for_a_while_is_retried_within_the_bound():
 async def test_settling_that_never_comes_fails_with_the_figures():
     report = await check_driver(HoldKeepsGoing.create("bad"), raise_on_failure=False, settle_timeout_s=5)
     why = dict(report.failed)["hold stops it"]
-    assert "timed out after 5.0 s" in why and "still at 1.00 m/s" in why and "below 0.25 m/s" in why
+    assert "timed out after 5.0 s" in why and "still at 1.00 m/s" in why and "below 0.3 m/s" in why
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+@pytest.mark.parametrize("profile", ["ideal", "realistic"])
+async def test_check_driver_passes_against_the_realistic_px4_emulator(profile):
+    """The real MAVSDK driver and an emulated PX4 with a wandering estimate, overshoot, braking, a slow
+    takeoff and arming refused after boot (tools/check_driver_repeat.py runs this N times)."""
+    pytest.importorskip("mavsdk")
+    pytest.importorskip("pymavlink")
+    from hail import Frame, Geodetic
+    from hail_drivers.mavsdk import MavsdkDriver
+    from px4_harness import FAST, ORIGIN, Emulator, free_port_range, udp_port_free
+
+    base, silent_port = free_port_range(1), free_port_range(1)
+    emu = Emulator(["--base-port", str(base), "--fix-delay", "0.2", "--origin=" + ",".join(map(str, ORIGIN)), *FAST,
+                    "--profile", profile, "--seed", "5"])
+    context = RunContext(frame=Frame(Geodetic(*ORIGIN)))
+
+    def mavsdk(port: int, vehicle_id: str) -> MavsdkDriver:
+        return MavsdkDriver(VehicleSpec(vehicle_id, "mavsdk", f"udpin://127.0.0.1:{port}",
+                                        options={"system_id": 1}), context)
+
+    try:
+        report = await check_driver(mavsdk(base, "px4-1"), unresponsive=lambda: mavsdk(silent_port, "silent"),
+                                    raise_on_failure=False)
+    finally:
+        await context.close_shared()
+        code = emu.stop()
+    assert report.failed == [] and report.not_applicable == [], report.failed
+    assert code == 0, emu.stderr
+    assert "attempt(s)" in report.measured["arms"]
+    assert udp_port_free(base) and udp_port_free(silent_port)

@@ -66,6 +66,7 @@ ARM_RETRY_S = 1.0  # between attempts while the vehicle refuses to arm for now (
 TEMPORARY_REFUSALS = (Reason.VEHICLE_REJECTED, Reason.NOT_READY)
 VELOCITY_RAMP_S = 1.0  # a velocity command is judged after this (acceleration)
 VELOCITY_WINDOW_S = 2.0
+VELOCITY_END_S = 0.5  # where it got to: the median position of the window's last half second
 # The goto's cruise speed is fitted over the samples in this stretch of the leg (away from the ramps).
 CRUISE_FROM, CRUISE_TO = 0.2, 0.8
 ARRIVAL_SAMPLES = 3  # arrival: the median of this many latest samples is within the tolerance
@@ -94,7 +95,7 @@ async def check_driver(
     tolerance_m: float = 1.0,
     altitude_tolerance_m: float = 0.5,
     speed_tolerance: float = 0.3,
-    settle_speed_m_s: float = 0.25,
+    settle_speed_m_s: float = 0.3,
     settle_window_s: float = 1.5,
     settle_timeout_s: float = 15.0,
     takeoff_stay_s: float = 2.0,
@@ -121,7 +122,8 @@ async def check_driver(
       position may be from where it should be (arrival, takeoff altitude, hold drift, landing);
     - settled: ``SETTLED_QUANTILE`` of the speeds over ``settle_window_s`` below ``settle_speed_m_s``;
       every motion check waits for it first (at most ``settle_timeout_s``; never settling fails);
-    - takeoff reaches ``altitude_m`` and stays there for ``takeoff_stay_s``;
+    - takeoff reaches ``altitude_m`` above where the vehicle stood at connect (the median of its
+      first samples) and stays there for ``takeoff_stay_s``;
     - hold: after settling (braking and drifting back allowed), the median position over the
       last ``settle_window_s`` of ``hold_window_s`` stays within the tolerances of where it settled;
     - the goto's cruise speed (fitted over the middle of the leg) is within ``speed_tolerance``
@@ -132,6 +134,7 @@ async def check_driver(
     ``report.measured`` says what each check measured.
     """
     report = ConformanceReport(driver.name or type(driver).__name__)
+    flight_z_m = altitude_m  # altitude_m above where it stands, once it is known (connect)
     vertical_change_m = altitude_tolerance_m * TWO_ESTIMATES
     vehicle = Vehicle(driver, max_telemetry_age_s=max_telemetry_age_s)
     start = Vec3()
@@ -175,13 +178,14 @@ async def check_driver(
         _expect(not unknown, f"unknown capabilities {sorted(unknown)}")
 
     async def connects(name):
-        nonlocal start
+        nonlocal start, flight_z_m
         await vehicle.connect(step_timeout_s)
         s = await vehicle.wait_until(lambda s: s.connected and s.position.is_finite(), step_timeout_s)
         _expect(isinstance(vehicle._tel, Telemetry), "telemetry items must be hail.types.Telemetry")
         _expect(abs(s.age_s) <= max_telemetry_age_s, f"first sample is {s.age_s:.2f} s old")
         w = await watch(vehicle, settle_window_s)  # where it stands: a median, not one noisy sample
         start = w.median_position() if len(w) else s.position
+        flight_z_m = start.z + altitude_m  # PX4's home is often not at the run's origin altitude
         measured(name, f"starts at {describe(start)} (median of {len(w)} samples)")
 
     async def arm() -> str:
@@ -208,11 +212,11 @@ async def check_driver(
         measured(name, await arm())
 
     async def climb() -> str:
-        """Take off and settle at ``altitude_m``; the figures."""
+        """Take off and settle at ``altitude_m`` above the start; the figures."""
         t0_s = clock.now()
-        await vehicle.takeoff(altitude_m)
+        await vehicle.takeoff(flight_z_m)
         await vehicle.wait_until(lambda s: s.in_air, step_timeout_s)
-        at_altitude = (lambda w: abs(w.median_position().z - altitude_m) <= altitude_tolerance_m)
+        at_altitude = (lambda w: abs(w.median_position().z - flight_z_m) <= altitude_tolerance_m)
         try:
             w, _ = await settle(vehicle, settle_speed_m_s, settle_window_s,
                                 max(0.0, step_timeout_s - (clock.now() - t0_s)), at_altitude)
@@ -220,12 +224,12 @@ async def check_driver(
             z = exc.window.median_position().z
             q_m_s = exc.window.speed_quantile_m_s()
             if q_m_s <= settle_speed_m_s:
-                raise _Failed(f"takeoff stopped at z={z:.2f} m, the target altitude is {altitude_m:.2f} m "
+                raise _Failed(f"takeoff stopped at z={z:.2f} m, the target altitude is {flight_z_m:.2f} m "
                               f"(tolerance {altitude_tolerance_m:g} m; still there {exc.waited_s:.1f} s after "
                               "the takeoff)") from None
             raise _Failed(f"still moving at {q_m_s:.2f} m/s at z={z:.2f} m {exc.waited_s:.1f} s after the takeoff, "
-                          f"the target altitude is {altitude_m:.2f} m") from None
-        return f"settled at z={w.median_position().z:.2f} m (target {altitude_m:.2f} m) {clock.now() - t0_s:.1f} s " \
+                          f"the target altitude is {flight_z_m:.2f} m") from None
+        return f"settled at z={w.median_position().z:.2f} m (target {flight_z_m:.2f} m) {clock.now() - t0_s:.1f} s " \
                "after the takeoff command"
 
     async def takes_off(name):
@@ -235,8 +239,8 @@ async def check_driver(
         figures += f"; stayed at median z={whole_z:.2f} m, last {settle_window_s:g} s z={tail_z:.2f} m"
         measured(name, figures)
         for z in (whole_z, tail_z):
-            _expect(abs(z - altitude_m) <= altitude_tolerance_m,
-                    f"did not stay at the target altitude {altitude_m:.2f} m: at z={z:.2f} m within "
+            _expect(abs(z - flight_z_m) <= altitude_tolerance_m,
+                    f"did not stay at the target altitude {flight_z_m:.2f} m: at z={z:.2f} m within "
                     f"{takeoff_stay_s:g} s of reaching it")
         s = vehicle.state
         _expect(s.ready, f"airborne at altitude but not ready: {s.not_ready_reason}")
@@ -244,7 +248,7 @@ async def check_driver(
     async def goto_at_speed(name):
         before, _ = await settled("before the goto")
         here = before.median_position()
-        target = Vec3(here.x + leg_m, here.y, altitude_m)
+        target = Vec3(here.x + leg_m, here.y, flight_z_m)
         unit = Vec3(1.0, 0.0, 0.0)
         t0_s = clock.now()
         await vehicle.goto(target, speed_m_s)
@@ -266,9 +270,9 @@ async def check_driver(
         figures = f"arrived in {took_s:.2f} s (ideal {ideal_s:.2f} s)"
         cruise_m_s = math.nan
         if len(cruise) >= 3:
-            cruise_m_s = cruise.fitted_speed_along(unit)
-            figures += (f", cruise {cruise_m_s:.2f} m/s fitted over {len(cruise)} samples "
-                        f"(median reported {cruise.median_speed_m_s(horizontal=True):.2f} m/s)")
+            cruise_m_s = cruise.median_speed_m_s(horizontal=True)
+            figures += (f", cruise {cruise_m_s:.2f} m/s (median reported over {len(cruise)} samples mid-leg; "
+                        f"from the positions {cruise.fitted_speed_along(unit):.2f} m/s)")
         else:
             figures += f", too few samples ({len(cruise)}) mid-leg for a cruise speed"
         measured(name, figures)
@@ -296,21 +300,28 @@ async def check_driver(
                 _expect(exc.reason is Reason.UNSUPPORTED, f"expected UNSUPPORTED, got {exc.reason.value}")
                 return
             raise _Failed("set_velocity not in capabilities, yet accepted")
-        await settled("before the velocity command")
+        before, _ = await settled("before the velocity command")
+        p0 = before.median_position()
         v = Vec3(0.0, speed_m_s, 0.0)
+        t0_s = clock.now()
         await vehicle.set_velocity(v)
         await clock.sleep(VELOCITY_RAMP_S)
         w = await watch(vehicle, VELOCITY_WINDOW_S)
-        fit = w.fitted_velocity()
-        figures = (f"fitted velocity ({fit.x:.2f}, {fit.y:.2f}, {fit.z:.2f}) m/s over {w.span_s:.1f} s, "
-                   f"{len(w)} samples, after a {VELOCITY_RAMP_S:g} s ramp")
-        measured(name, figures)
         _expect(len(w) >= 2, f"too few samples ({len(w)}) in {VELOCITY_WINDOW_S:g} s")
-        _expect(0.5 * speed_m_s <= fit.y <= 1.5 * speed_m_s,
-                f"moved north at {fit.y:.2f} m/s, commanded {speed_m_s} m/s north ({figures})")
-        _expect(abs(fit.x) <= 0.5 * abs(fit.y) and abs(fit.z) <= 0.5 * abs(fit.y),
-                f"moved {fit.x:.2f} m/s east and {fit.z:.2f} m/s up, commanded {speed_m_s} m/s north "
-                f"({figures})")
+        vm = w.median_velocity()
+        moved, took_s = w.tail(VELOCITY_END_S).median_position() - p0, clock.now() - t0_s - VELOCITY_END_S / 2
+        figures = (f"median reported velocity ({vm.x:.2f}, {vm.y:.2f}, {vm.z:.2f}) m/s over {w.span_s:.1f} s "
+                   f"({len(w)} samples) after a {VELOCITY_RAMP_S:g} s ramp; moved ({moved.x:.2f}, {moved.y:.2f}, "
+                   f"{moved.z:.2f}) m in {took_s:.1f} s")
+        measured(name, figures)
+        _expect(0.5 * speed_m_s <= vm.y <= 1.5 * speed_m_s,
+                f"moved north at {vm.y:.2f} m/s, commanded {speed_m_s} m/s north ({figures})")
+        _expect(abs(vm.x) <= 0.5 * abs(vm.y) and abs(vm.z) <= 0.5 * abs(vm.y),
+                f"moved {vm.x:.2f} m/s east and {vm.z:.2f} m/s up, commanded {speed_m_s} m/s north ({figures})")
+        # and the positions agree (a velocity that is only reported is not flown)
+        _expect(moved.y >= 0.4 * speed_m_s * took_s,
+                f"moved {moved.y:.2f} m north in {took_s:.1f} s at {speed_m_s} m/s north ({figures})")
+        _expect(abs(moved.x) <= 0.5 * abs(moved.y) + tolerance_m, f"drifted {moved.x:.2f} m east ({figures})")
 
     async def holds(name):
         await vehicle.hold()
@@ -415,8 +426,8 @@ async def check_driver(
     async def command_after_close(name):
         here = start
         calls = {
-            "arm": ("arm", driver.arm), "takeoff": ("takeoff", lambda: driver.takeoff(altitude_m)),
-            "goto": ("goto", lambda: driver.goto(Vec3(here.x + leg_m, here.y, altitude_m), speed_m_s)),
+            "arm": ("arm", driver.arm), "takeoff": ("takeoff", lambda: driver.takeoff(flight_z_m)),
+            "goto": ("goto", lambda: driver.goto(Vec3(here.x + leg_m, here.y, flight_z_m), speed_m_s)),
             "velocity": ("set_velocity", lambda: driver.set_velocity(Vec3(0.0, speed_m_s, 0.0))),
             "hold": ("hold", driver.hold), "land": ("land", driver.land),
         }

@@ -70,6 +70,12 @@ class Window:
             return Vec3(math.nan, math.nan, math.nan)
         return Vec3(*(median(s.position[i] for s in self.samples) for i in range(3)))
 
+    def median_velocity(self) -> Vec3:
+        """The component-wise median velocity (NaN for an empty window)."""
+        if not self.samples:
+            return Vec3(math.nan, math.nan, math.nan)
+        return Vec3(*(median(s.velocity[i] for s in self.samples) for i in range(3)))
+
     def speeds_m_s(self) -> list[float]:
         return [s.velocity.norm() for s in self.samples]
 
@@ -85,7 +91,9 @@ class Window:
         return speeds[min(len(speeds) - 1, int(q * len(speeds)))]
 
     def fitted_velocity(self) -> Vec3:
-        """The least-squares slope of position against time, per axis (NaN with fewer than two samples)."""
+        """The least-squares slope of position against time, per axis (NaN with fewer than two samples).
+        Over a second or two a wandering GPS estimate adds its own rate to it (PX4 SITL: +-0.3 m/s);
+        the reported velocity (Doppler) is the steadier figure."""
         if self.span_s <= 0.0:
             return Vec3(math.nan, math.nan, math.nan)
         ts = [s.time_s for s in self.samples]
