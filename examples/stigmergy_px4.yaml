@@ -23,10 +23,12 @@
 # (`benchmarks/px4_flight.py examples/stigmergy_px4.yaml --sim`: this file with driver sim, the vehicles
 # starting on the ground at (0, 0) and (5, 0), the driver's 2 m/s^2 goto ramp as the acceleration limit,
 # stopping at each user) both final speeds are within 3.1 % of 2.5 m/s and the separation within 1.9 % of
-# 120 m for any run of 240 s or more (at 330 s: 2.1 % and 0.9 %; at 210 s still 5.0 % off). The 330 s leave
-# room for connecting, arming and climbing (about 10 s on PX4).
-# Finite acceleration makes every leg about speed / accel longer (the ferries then read a lower
-# pheromone and fly a little faster than s*); the contact range makes it about 3 m shorter.
+# 120 m for any run of 230 s or more (at 330 s: 2.1 % and 0.9 %; at 205-225 s the speeds are 5.0 % off,
+# at 200 s 7 %). The 330 s leave room for connecting, arming and climbing (about 10 s on PX4) and for
+# PX4's slower response. Finite acceleration makes every leg about speed / accel longer (the ferries
+# then read a lower pheromone and fly a little faster than s*); the contact range makes it about 3 m
+# shorter; the two nearly cancel here.
+# Measured with benchmarks/px4_flight.py (the emulator, 330 s): see docs/px4.md.
 world:
   origin: {lat_deg: 47.397742, lon_deg: 8.545594, alt_m: 488.0}
   geofence:   # 15 m of room around the users: GPS wander, braking and the turns at the corners
