@@ -114,6 +114,11 @@ class MocapSource:
 class _Datagrams(asyncio.DatagramProtocol):
     def __init__(self, source: "EmulatedMocap"):
         self.source = source
+        self.closed = asyncio.get_running_loop().create_future()
+
+    def connection_lost(self, exc) -> None:
+        if not self.closed.done():
+            self.closed.set_result(None)
 
     def datagram_received(self, data: bytes, addr) -> None:
         self.source.on_datagram(data)
@@ -127,12 +132,13 @@ class EmulatedMocap(MocapSource):
             raise DriverError("mocap: the emulated system needs a port (the emulator's --mocap-port)")
         super().__init__(options)
         self._transport: asyncio.DatagramTransport | None = None
+        self._protocol: _Datagrams | None = None
         self.bad = 0
 
     async def _open(self) -> None:
         loop = asyncio.get_running_loop()
         try:
-            self._transport, _ = await loop.create_datagram_endpoint(
+            self._transport, self._protocol = await loop.create_datagram_endpoint(
                 lambda: _Datagrams(self), local_addr=(self.options.host, self.options.port))
         except OSError as exc:
             raise LinkError(f"mocap: cannot listen on udp {self.options.host}:{self.options.port}: {exc}") from exc
@@ -151,6 +157,7 @@ class EmulatedMocap(MocapSource):
         transport, self._transport = self._transport, None
         if transport is not None:
             transport.close()
+            await self._protocol.closed  # the socket is closed on the next loop turn: the port is free after
 
 
 class MotionCaptureSource(MocapSource):

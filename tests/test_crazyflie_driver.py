@@ -1,0 +1,332 @@
+"""The Crazyflie driver: pure pieces without a network (URIs, results, the mocap transform, the feed),
+the resending link against a UDP peer on 127.0.0.1 that drops replies, and (slow) the real cflib
+against ``hail emulate crazyflie`` processes over loopback.
+
+Every cflib connection points its TOC cache at the test's tmp_path.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import math
+import socket
+import threading
+import time
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("cflib")
+
+from cflib.crtp.crtpstack import CRTPPacket  # noqa: E402
+
+from hail import ConfigError, Frame, Geodetic, LinkError, Reason, RunContext, Vec3, VehicleSpec, clock  # noqa: E402
+from hail.errors import CommandRejected  # noqa: E402
+from hail_drivers.crazyflie import CrazyflieDriver  # noqa: E402
+from hail_drivers.crazyflie import link as cflink  # noqa: E402
+from hail_drivers.crazyflie.feed import POSE_BLOCK, STATUS_BLOCK, Feed, battery_fraction, period_ms  # noqa: E402
+from hail_drivers.crazyflie.mocap import EmulatedMocap, ExtposSender, MocapOptions, Transform  # noqa: E402
+from hail_drivers.crazyflie.results import (IS_ARMED, IS_FLYING, IS_LOCKED, IS_TUMBLED, CAN_BE_ARMED,  # noqa: E402
+                                            Supervisor, connect_failure, translate, wrong_protocol)
+from hail_drivers.crazyflie.uri import parse_address  # noqa: E402
+from px4_harness import free_port_range, udp_port_free  # noqa: E402
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+ORIGIN = Geodetic(47.397742, 8.545594, 488.0)
+
+
+def bits(*ns: int) -> int:
+    return sum(1 << n for n in ns)
+
+
+# -- URIs ------------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("address, uri", [
+    ("radio://0/80/2M/E7E7E7E701", "radio://0/80/2M/E7E7E7E701"),
+    ("radio://1/125/250K/e7e7e7e702", "radio://1/125/250K/E7E7E7E702"),
+    ("radio://0/80", "radio://0/80/2M/E7E7E7E7E7"),
+    ("radio://0/80/1M", "radio://0/80/1M/E7E7E7E7E7"),
+    ("udp://127.0.0.1:19850", "udp://127.0.0.1:19850"),
+    ("udp://localhost:1", "udp://localhost:1"),
+])
+def test_good_uris_parse(address, uri):
+    parsed = parse_address(address)
+    assert parsed.uri == uri
+    if parsed.is_udp:
+        assert (parsed.host, parsed.port) == tuple(address[6:].rsplit(":", 1)[:1]) + (int(address.rsplit(":", 1)[1]),)
+    else:
+        assert parsed.channel == int(address.split("/")[3])
+
+
+@pytest.mark.parametrize("address, words", [
+    (None, "needs an address"), ("", "needs an address"),
+    ("radio://0/126/2M/E7E7E7E701", "channel 126 out of range"),
+    ("radio://0/80/3M/E7E7E7E701", "malformed"),
+    ("radio://0/80/2M/E7E7E7", "malformed"),
+    ("udp://127.0.0.1", "malformed"), ("udp://127.0.0.1:0", "out of range"),
+    ("udp://127.0.0.1:70000", "out of range"),
+    ("usb://0", "not supported"), ("udpin://127.0.0.1:14540", "malformed"),
+])
+def test_bad_uris_name_the_address_and_the_forms(address, words):
+    with pytest.raises(ConfigError) as err:
+        CrazyflieDriver.parse_address(address)
+    assert err.value.path == "address"
+    assert words in str(err.value) and "radio://" in str(err.value) and "udp://" in str(err.value)
+
+
+def test_a_bad_uri_fails_at_config_time():
+    import yaml
+    from hail import parse_config
+    cfg = yaml.safe_load((EXAMPLES / "stigmergy.yaml").read_text())
+    cfg["defaults"] = {"driver": "crazyflie"}
+    cfg["vehicles"] = [{"id": "ferry1", "address": "udp://127.0.0.1:19850"},
+                       {"id": "ferry2", "address": "radio://0/200/2M"}]
+    with pytest.raises(ConfigError) as err:
+        parse_config(cfg)
+    assert "vehicles[1].address" in str(err.value) and "channel 200" in str(err.value)
+
+
+def test_options_are_checked_and_named():
+    with pytest.raises(ConfigError, match="options.telemetry_rate_hz"):
+        CrazyflieDriver.parse_options({"telemetry_rate_hz": 500})
+    with pytest.raises(ConfigError, match="options.mocap.system"):
+        CrazyflieDriver.parse_options({"mocap": {"system": "nosuch"}})
+    with pytest.raises(ConfigError, match="options.bogus"):
+        CrazyflieDriver.parse_options({"bogus": 1})
+    opts = CrazyflieDriver.parse_options({"mocap": {"system": "emulated", "port": 20000,
+                                                    "transform": {"yaw_deg": 90, "offset_m": [1, 2, 0]}}})
+    assert opts.telemetry_rate_hz == 20.0 and opts.mocap.transform.yaw_deg == 90
+
+
+# -- results ---------------------------------------------------------------------------------------------
+def test_supervisor_refusals_in_the_firmwares_words():
+    ready = Supervisor(bits(CAN_BE_ARMED))
+    assert ready.refusal("arm") is None
+    assert "not armed" in ready.refusal("takeoff") and "Can be armed" in ready.refusal("takeoff")
+    armed = Supervisor(bits(CAN_BE_ARMED, IS_ARMED))
+    assert armed.refusal("takeoff") is None and armed.mode() == "ARMED"
+    assert Supervisor(bits(IS_ARMED, IS_FLYING)).mode() == "FLYING"
+    assert "Is locked" in Supervisor(bits(IS_LOCKED)).refusal("arm")
+    assert "Is tumbled" in Supervisor(bits(IS_ARMED, IS_TUMBLED)).refusal("goto")
+    assert "cannot arm" in Supervisor(0).refusal("arm")
+    assert Supervisor(bits(CAN_BE_ARMED, IS_ARMED)).words() == "Can be armed, Is armed"
+
+
+def test_connect_failures_say_which_uri_and_what_was_missing():
+    e = connect_failure("udp://127.0.0.1:1", 2.0, "requested")
+    assert isinstance(e, LinkError) and "udp://127.0.0.1:1" in str(e) and "no answer" in str(e) and "2 s" in str(e)
+    assert "no log TOC" in str(connect_failure("u", 1, "version", 12))
+    assert "no parameter TOC" in str(connect_failure("u", 1, "memories", 12))
+    assert "wrong protocol version" in str(wrong_protocol("u", 3)) and "3" in str(wrong_protocol("u", 3))
+    assert "not as a Crazyflie" in str(wrong_protocol("u", -1))
+
+
+def test_cflib_exceptions_become_hail_errors():
+    assert isinstance(translate(OSError("boom"), "goto"), LinkError)
+    rejected = translate(KeyError("pm.vbat"), "log")
+    assert isinstance(rejected, CommandRejected) and rejected.reason is Reason.UNSUPPORTED
+
+
+# -- feed ------------------------------------------------------------------------------------------------
+def test_battery_and_log_periods():
+    assert battery_fraction(4.2) == 1.0 and battery_fraction(3.0) == 0.0
+    assert battery_fraction(3.6) == pytest.approx(0.5)
+    assert battery_fraction(5.0) == 1.0 and battery_fraction(float("nan")) is None
+    assert period_ms(20) == 50 and period_ms(100) == 10 and period_ms(1) == 250
+
+
+async def test_feed_makes_samples_and_reports_silence_as_link_lost():
+    samples, links = [], []
+    feed = Feed(1.0, samples.append, lambda up, why: links.append((up, why)))
+    feed.start()
+    pose = {"stateEstimate.x": 1.0, "stateEstimate.y": 2.0, "stateEstimate.z": 0.5,
+            "stateEstimate.vx": 0.1, "stateEstimate.vy": 0.0, "stateEstimate.vz": 0.0}
+    feed.on_block(POSE_BLOCK, 10, pose)
+    assert samples == []  # no supervisor state yet: no whole sample
+    feed.on_block(STATUS_BLOCK, 10, {"stateEstimate.yaw": 90.0, "pm.vbat": 3.9,
+                                     "supervisor.info": bits(CAN_BE_ARMED, IS_ARMED, IS_FLYING)})
+    s = samples[-1]
+    assert s.position == Vec3(1.0, 2.0, 0.5) and s.armed and s.in_air and s.connected and s.yaw_deg == 90.0
+    assert s.battery_fraction == pytest.approx(0.75) and s.mode == "FLYING"
+    for _ in range(10):
+        await clock.sleep(0.05)
+        feed.on_block(POSE_BLOCK, 10, pose)
+    assert samples[-1].connected and links == []
+    await clock.sleep(1.5)
+    feed.stop()
+    assert not samples[-1].connected
+    assert links and links[-1][0] is False and "no telemetry" in links[-1][1]
+
+
+# -- motion capture ----------------------------------------------------------------------------------------
+def test_transform_rotates_then_offsets():
+    t = Transform(yaw_deg=90, offset_m=(1.0, 2.0, 0.5))
+    p = t.position((1.0, 0.0, 1.0))
+    assert p.x == pytest.approx(1.0) and p.y == pytest.approx(3.0) and p.z == pytest.approx(1.5)
+    q = t.orientation((0.0, 0.0, 0.0, 1.0))  # identity -> a quarter turn about z
+    assert q == pytest.approx((0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5)))
+    q2 = t.orientation(q)  # two quarter turns: a half turn
+    assert q2 == pytest.approx((0.0, 0.0, 1.0, 0.0), abs=1e-9)
+    assert Transform().position((3, 4, 5)) == Vec3(3, 4, 5)
+
+
+@pytest.mark.realtime
+async def test_emulated_mocap_feeds_each_vehicle_its_body_in_the_run_frame():
+    port = free_port_range(1)
+    options = MocapOptions(system="emulated", port=port, transform={"yaw_deg": 0, "offset_m": [0, 0, 1]})
+    source = EmulatedMocap(options)
+    await source.start()
+    sent = {"cf1": [], "cf2": []}
+    senders = [ExtposSender(source, options, body, lambda p, q, b=body: sent[b].append((p, q))) for body in sent]
+    for s in senders:
+        s.start()
+    try:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as out:
+            frame = {"t": 1.0, "bodies": {"cf1": [1, 2, 3, 0, 0, 0, 1], "cf2": [4, 5, 6, 0, 0, 0, 1],
+                                          "other": [0, 0, 0, 0, 0, 0, 1]}}
+            out.sendto(json.dumps(frame).encode(), ("127.0.0.1", port))
+            out.sendto(b"not json", ("127.0.0.1", port))
+            for _ in range(100):
+                if sent["cf1"] and sent["cf2"] and source.bad:
+                    break
+                await asyncio.sleep(0.01)
+        assert sent["cf1"][0][0] == Vec3(1, 2, 4) and sent["cf2"][0][0] == Vec3(4, 5, 7)
+        assert sent["cf1"][0][1] == (0, 0, 0, 1) and source.bad == 1
+        assert senders[0].fresh()
+    finally:
+        for s in senders:
+            s.stop()
+        await source.aclose()
+    assert udp_port_free(port)
+
+
+def test_a_real_mocap_system_without_the_package_says_what_to_install():
+    from hail.errors import DriverError
+    from hail_drivers.crazyflie.mocap import make_source
+    try:
+        import motioncapture  # noqa: F401
+        pytest.skip("motioncapture is installed here")
+    except ImportError:
+        pass
+    with pytest.raises(DriverError, match=r"pip install 'hail-sdk\[mocap\]'"):
+        make_source(MocapOptions(system="vicon", host="127.0.0.1"))
+
+
+# -- the resending link --------------------------------------------------------------------------------------
+def test_requests_are_recognised_and_streams_are_not():
+    rp = cflink.reply_prefix
+    assert rp(cflink.LINKCTRL, 1, b"\x00") == b""
+    assert rp(cflink.PLATFORM, 1, b"\x00") == b"\x00"
+    assert rp(cflink.LOGGING, 0, b"\x02\x05\x00") == b"\x02\x05\x00"  # TOC item v2, index 5
+    assert rp(cflink.PARAM, 0, b"\x03") == b"\x03"  # TOC info v2
+    assert rp(cflink.LOGGING, 1, b"\x06\x01\x05\x00") == b"\x06\x01"  # create block v2, id 1
+    assert rp(cflink.LOGGING, 1, b"\x05") == b"\x05"  # reset
+    assert rp(cflink.PARAM, 1, b"\x07\x00") == b"\x07\x00"
+    assert rp(cflink.SUPERVISOR, 1, b"\x01\x01") == b"\x81"
+    assert rp(0x07, 0, b"\x01" + bytes(16)) is None  # a velocity setpoint
+    assert rp(0x08, 0, b"\x0c\x00") is None  # a high-level go_to
+    assert rp(0x06, 1, b"\x08") is None  # an external pose
+
+
+def test_round_trip_timeout_follows_the_measured_rtt():
+    rtt = cflink.RoundTrip()
+    assert rtt.timeout_s() == cflink.INITIAL_RTO_S
+    for _ in range(20):
+        rtt.add(0.001)
+    assert rtt.timeout_s() == cflink.MIN_RTO_S
+    for _ in range(50):
+        rtt.add(0.3)
+    assert 0.3 <= rtt.timeout_s() <= cflink.MAX_RTO_S
+    assert rtt.timeout_s(5) == cflink.MAX_RTO_S
+
+
+class DroppingPeer:
+    """A UDP peer on 127.0.0.1 that ignores the first ``drop`` copies of each request and echoes the rest."""
+
+    def __init__(self, drop: int):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", free_port_range(1)))
+        self.sock.settimeout(0.05)
+        self.port = self.sock.getsockname()[1]
+        self.drop = drop
+        self.seen: dict[bytes, int] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self):
+        while not self._stop.is_set():
+            try:
+                data, addr = self.sock.recvfrom(64)
+            except socket.timeout:
+                continue
+            n = self.seen[data] = self.seen.get(data, 0) + 1
+            if n > self.drop:
+                self.sock.sendto(data + b"\x2a", addr)  # the request's bytes echoed, then a value
+
+    def close(self):
+        self._stop.set()
+        self._thread.join(2)
+        self.sock.close()
+
+
+@pytest.mark.parametrize("drop", [1, 3])
+def test_an_unanswered_request_is_resent_until_answered(drop):
+    peer = DroppingPeer(drop)
+    link = cflink.ResendingUdpLink()
+    link.connect(f"udp://127.0.0.1:{peer.port}", None, None)
+    try:
+        request = CRTPPacket()
+        request.set_header(cflink.PARAM, 1)  # a parameter read, id 7
+        request.data = b"\x07\x00"
+        t0 = time.monotonic()
+        link.send_packet(request)
+        reply = link.receive_packet(5)
+        assert reply is not None and reply.port == cflink.PARAM and bytes(reply.data) == b"\x07\x00\x2a"
+        assert peer.seen[bytes([request.header]) + b"\x07\x00"] == drop + 1
+        assert link.resent == drop and link.pending_count == 0
+        assert time.monotonic() - t0 < 5
+    finally:
+        link.close()
+        peer.close()
+
+
+def test_a_stream_packet_is_sent_once():
+    peer = DroppingPeer(drop=100)
+    link = cflink.ResendingUdpLink()
+    link.connect(f"udp://127.0.0.1:{peer.port}", None, None)
+    try:
+        setpoint = CRTPPacket()
+        setpoint.set_header(0x07, 0)
+        setpoint.data = b"\x01" + bytes(16)
+        link.send_packet(setpoint)
+        deadline = time.monotonic() + 0.6  # three initial resend timeouts
+        while time.monotonic() < deadline and not peer.seen:
+            time.sleep(0.01)
+        time.sleep(3 * cflink.INITIAL_RTO_S)
+        assert list(peer.seen.values()) == [1] and link.resent == 0 and link.pending_count == 0
+    finally:
+        link.close()
+        peer.close()
+
+
+def test_the_link_is_registered_with_cflib_for_udp_and_can_be_opted_out():
+    import cflib.crtp
+    cflink.install()
+    cflink.install()  # once only
+    assert cflib.crtp.CLASSES.count(cflink.ResendingUdpLink) == 1
+    assert cflib.crtp.CLASSES[0] is cflink.ResendingUdpLink
+    port = free_port_range(1)
+    uri = f"udp://127.0.0.1:{port}"
+    driver = cflib.crtp.get_link_driver(uri)
+    try:
+        assert isinstance(driver, cflink.ResendingUdpLink)
+    finally:
+        driver.close()
+    cflink.use_plain_udp(uri, True)
+    try:
+        driver = cflib.crtp.get_link_driver(uri)
+        assert type(driver).__name__ == "UdpDriver"
+        driver.close()
+    finally:
+        cflink.use_plain_udp(uri, False)
