@@ -91,6 +91,23 @@ def route_mavsdk_log() -> None:
     _log_routed = True
 
 
+# MAVSDK's destructors join its own threads, which may wait on a call still running: never on the loop's
+# thread, and never longer than this.
+DESTROY_TIMEOUT_S = 10.0
+
+
+async def destroy_off_loop(what, name: str) -> None:
+    """``what.destroy()`` in an executor thread, bounded: a destructor that blocks must not freeze the loop
+    (the run's other vehicles, its log, its stop). One that never returns is left behind, logged."""
+    future = asyncio.get_running_loop().run_in_executor(None, what.destroy)
+    done, _ = await asyncio.wait({future}, timeout=DESTROY_TIMEOUT_S)
+    if not done:
+        logging.getLogger(__name__).warning("MAVSDK %s did not finish destroying within %g s; left behind",
+                                            name, DESTROY_TIMEOUT_S)
+    elif future.exception() is not None:
+        logging.getLogger(__name__).warning("MAVSDK %s: destroy failed: %s", name, future.exception())
+
+
 def ensure_executor(loop: asyncio.AbstractEventLoop) -> None:
     if getattr(loop, _EXECUTOR_ATTR, None) is None:
         pool = ThreadPoolExecutor(max_workers=EXECUTOR_THREADS, thread_name_prefix="hail-mavsdk")
@@ -133,12 +150,12 @@ class Connection:
             try:
                 check_udpin_free(url)
             except LinkError:
-                sdk.destroy()
+                await destroy_off_loop(sdk, f"instance on {url}")
                 raise
             try:
                 await sdk.add_any_connection(url, forwarding)
             except Exception as exc:  # MavsdkConnectionError: port in use, no such device, bad URL
-                sdk.destroy()
+                await destroy_off_loop(sdk, f"instance on {url}")
                 raise LinkError(f"{url}: cannot open: {exc}") from exc
         self._sdk = sdk
 
@@ -180,5 +197,5 @@ class Connection:
             opening.cancel()
         sdk, self._sdk = self._sdk, None
         if sdk is not None:
-            sdk.destroy()
+            await destroy_off_loop(sdk, f"instance on {self.url}")
         self._owners.clear()

@@ -22,7 +22,7 @@ from hail.driver_kit import LinkGuard, TelemetryQueue
 from hail.errors import CommandRejected, ConfigError, DriverError, HailError, LinkError, Reason
 from hail.types import Telemetry, Vec3
 
-from .connection import Connection, parse_url
+from .connection import Connection, destroy_off_loop, parse_url
 from .feed import Feed
 from .local_frame import LocalFrame
 from .results import translate
@@ -162,7 +162,7 @@ class MavsdkDriver(Driver):
         if not self._inflight:
             for plugin in (self._offboard, self._action, self._telemetry):
                 if plugin is not None:
-                    plugin.destroy()
+                    await destroy_off_loop(plugin, f"plugin of {self.vehicle_id}")
         else:
             log.warning("%s: %d MAVSDK call(s) still running; plugins left alive", self.vehicle_id,
                         len(self._inflight))
