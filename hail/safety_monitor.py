@@ -35,7 +35,7 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
-from . import clock
+from . import clock, geometry
 from .errors import CommandCancelled, HailError, Reason
 from .types import Telemetry, Vec3
 
@@ -107,6 +107,15 @@ def _half_planes(polygon) -> tuple[tuple[float, float, float], ...]:
         nx, ny = -(y2 - y1) / length * sign, (x2 - x1) / length * sign
         out.append((nx, ny, nx * x1 + ny * y1))
     return tuple(out)
+
+
+def _core_disc(fence) -> tuple[float, float, float]:
+    """(x, y, radius): a disc about the vertices' mean that lies inside the polygon (radius -inf
+    when the mean is outside, as it can be for a concave fence)."""
+    poly = fence.polygon
+    cx, cy = sum(p[0] for p in poly) / len(poly), sum(p[1] for p in poly) / len(poly)
+    inside = geometry.contains(poly, (cx, cy))
+    return cx, cy, _clearance_m(poly, cx, cy)[0] if inside else -math.inf
 
 
 def _inward_normal(polygon, qx: float, qy: float) -> tuple[float, float]:
@@ -206,6 +215,14 @@ class SafetyMonitor:
         # A convex fence: per edge its inward unit normal and offset, so that one pass over the edges
         # gives both "inside" and the clearance (the least signed distance to an edge's line).
         self._half_planes = _half_planes(fence.polygon) if fence is not None and fence.convex else None
+        # A disc well inside the polygon, fixed: in it a vehicle is inside whatever its path.
+        self._core = _core_disc(fence) if fence is not None else (0.0, 0.0, -math.inf)
+        # The fast path's bounds: within them a sample needs no other look while all is calm.
+        core_m = self._core[2] + s.fence_margin_m
+        self._calm_xy2 = core_m * core_m if core_m > 0 else (math.inf if fence is None else -1.0)
+        self._calm_z = (fence.altitude_min_m - s.fence_margin_m, fence.altitude_max_m + s.fence_margin_m) \
+            if fence is not None else (-math.inf, math.inf)
+        self._calm = False  # watching, no window open, not suppressed: the fast path may answer
         self._h_limit = lim.max_speed_m_s
         self._v_limit = lim.max_vertical_speed_m_s
         self._h_trip = lim.max_speed_m_s + s.speed_margin_m_s  # inf without a limit
@@ -229,10 +246,15 @@ class SafetyMonitor:
     # -- lifecycle -------------------------------------------------------------
     def start(self) -> None:
         self.watching = True
+        self._update_calm()
+
+    def _update_calm(self) -> None:
+        self._calm = (self.watching and not self._suppressed and self._fence_win.since_s is None
+                      and self._speed_win.since_s is None)
 
     async def stop(self) -> None:
         """Stop watching and recovering; returns once every task of the monitor has ended."""
-        self.watching = False
+        self.watching = self._calm = False
         self._fence_win.clear()
         self._speed_win.clear()
         self._cancel_recovery()
@@ -246,11 +268,20 @@ class SafetyMonitor:
         if was:
             self._emit("safety_takeover", "the operator took over: recovery stopped")
             self._suppressed = True
+            self._calm = False
         self._cancel_recovery()
         return was
 
     # -- watching --------------------------------------------------------------
     def on_sample(self, tel: Telemetry) -> None:
+        if self._calm and tel.in_air and tel.position_known and tel.connected:
+            # The usual sample, in a few comparisons: slow enough, in the band, in the core disc.
+            v, p = tel.velocity, tel.position
+            if v.x * v.x + v.y * v.y <= self._h_trip2 and abs(v.z) <= self._v_trip:
+                z_lo, z_hi = self._calm_z
+                dx, dy = p.x - self._core[0], p.y - self._core[1]
+                if z_lo <= p.z <= z_hi and dx * dx + dy * dy < self._calm_xy2:
+                    return
         if not (self.watching and tel.in_air and tel.position_known and tel.connected):
             if not self.watching:
                 return
@@ -260,6 +291,7 @@ class SafetyMonitor:
                 self._speed_win.clear()
             return
         self._judge(tel, clock.now())
+        self._update_calm()
 
     def _judge(self, tel: Telemetry, now_s: float) -> None:
         own_vertical = self._v.last_motion in _VERTICAL_OWN
@@ -291,6 +323,14 @@ class SafetyMonitor:
         z_out = 0.0
         if not own_vertical:
             z_out = max(fence.altitude_min_m - p.z, p.z - fence.altitude_max_m, 0.0)
+        cx, cy, core_m = self._core
+        dx, dy = p.x - cx, p.y - cy
+        reach_m = core_m + trip_m
+        if reach_m > 0 and dx * dx + dy * dy < reach_m * reach_m:  # the cheapest test first
+            if z_out <= trip_m:
+                return False
+            self._fence_value = z_out
+            return True
         safe = self._safe_xy
         if safe is not None:
             dx, dy = p.x - safe[0], p.y - safe[1]
@@ -441,6 +481,7 @@ class SafetyMonitor:
             return  # a newer command (the operator's, the run's stop) decides
         except (HailError, TimeoutError) as exc:
             self._suppressed = True  # no storm of trips for a vehicle that cannot be brought back
+            self._calm = False
             self._emit("safety_recovery_failed", f"{step}: {exc}", reason=trip.reason.value)
             return
         self._emit("safety_recovered", f"back after {trip.reason.value} at "
