@@ -215,11 +215,14 @@ def run_kwargs(settings: dict, seed: int) -> dict:
 # -- running -----------------------------------------------------------------------------
 
 
-def simulate(kwargs: dict):
-    """One run in this process; the full ``RunResult`` (its recorder holds every recorded variable)."""
+def simulate(kwargs: dict, build=None):
+    """One run in this process; the full ``RunResult`` (its recorder holds every recorded variable).
+    ``build`` makes the run's configuration from ``kwargs`` (default: this experiment's
+    ``scenario_config``); another experiment passes its own, a module-level function, so that it
+    reaches the worker processes."""
     import hail
 
-    return hail.run(hail.parse_config(scenario_config(**kwargs)), stop_on_signals=False)
+    return hail.run(hail.parse_config((build or scenario_config)(**kwargs)), stop_on_signals=False)
 
 
 def _failure(result) -> str | None:
@@ -237,10 +240,10 @@ def _failure(result) -> str | None:
     return None
 
 
-def run_one(index: int, kwargs: dict) -> tuple[int, dict | None, str | None]:
+def run_one(index: int, kwargs: dict, build=None) -> tuple[int, dict | None, str | None]:
     """One run (in a worker process or in-process): ``(index, summary, None)`` or ``(index, None, error)``."""
     try:
-        result = simulate(kwargs)
+        result = simulate(kwargs) if build is None else simulate(kwargs, build)
     except Exception as exc:  # a configuration or SDK error: report it with the seed, never a traceback
         return index, None, f"{type(exc).__name__}: {exc}"
     problem = _failure(result)
@@ -268,10 +271,14 @@ class Progress:
         self.out.flush()
 
 
-def sweep(settings: dict, workers: int, progress: Progress | None = None) -> list[dict]:
-    """All runs, summaries in seed order. Raises ``RunFailed`` for the first failed run."""
+def sweep(settings: dict, workers: int, progress: Progress | None = None, *, kwargs_of=None,
+          build=None) -> list[dict]:
+    """All runs, summaries in seed order. Raises ``RunFailed`` for the first failed run.
+
+    ``kwargs_of(settings, seed)`` gives one run's arguments and ``build(**kwargs)`` its configuration
+    (defaults: this experiment's ``run_kwargs`` and ``scenario_config``): the pool serves any experiment."""
     runs, seed = settings["runs"], settings["seed"]
-    jobs = [(i, run_kwargs(settings, seed + i)) for i in range(runs)]
+    jobs = [(i, (kwargs_of or run_kwargs)(settings, seed + i)) for i in range(runs)]
     summaries: list[dict | None] = [None] * runs
     progress = progress or Progress(runs)
 
@@ -284,12 +291,12 @@ def sweep(settings: dict, workers: int, progress: Progress | None = None) -> lis
     workers = min(workers, runs)
     if workers <= 1:
         for i, kw in jobs:
-            take(*run_one(i, kw))
+            take(*run_one(i, kw, build))
         return summaries
     pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_ignores_ctrl_c)
     old_term = _raise_on_sigterm()
     try:
-        index_of = {pool.submit(run_one, i, kw): i for i, kw in jobs}
+        index_of = {pool.submit(run_one, i, kw, build): i for i, kw in jobs}
         pending = set(index_of)
         while pending:
             done, pending = wait(pending, return_when=FIRST_COMPLETED)

@@ -1,0 +1,1 @@
+"""``hail experiment aggregation``."""
