@@ -261,6 +261,34 @@ def test_the_operator_switching_autonomy_off_takes_over(plugins, tmp_path):
     assert result.vehicles["a"]["position"][0] > X_MAX_M
 
 
+def test_the_operator_switching_autonomy_on_takes_over(plugins, tmp_path):
+    # During the slow recovery the operator hands the vehicle back to the algorithm, still outside:
+    # its goto from outside to a point inside is accepted, and it flies back in.
+    cfg = config(options={"overshoot_m": 8.0}, safety={"recovery_speed_m_s": 0.2}, log_dir=str(tmp_path))
+    run = build_run(cfg)
+    vehicle = run.swarm["a"]
+    switched = []
+
+    def follow(kind, record):
+        if kind == "event" and record.get("event") == "safety_recovery":
+            def on():
+                switched.append(vehicle.position)
+                vehicle.set_autonomy(True)
+            asyncio.get_running_loop().call_later(2.0, on)
+
+    run.events.listen(follow)
+    result = hail.run(run)
+    assert result.stopped_by == "duration", result.error
+    assert switched and switched[0].x > X_MAX_M  # outside when the operator switched
+    assert events_of(tmp_path, "safety_takeover") and not events_of(tmp_path, "safety_recovered")
+    takeover = events_of(tmp_path, "safety_takeover")[0]
+    assert [e for e in events_of(tmp_path, "autonomy_on") if e["t"] >= takeover["t"]]
+    after = [c for c in read_log(tmp_path, "commands") if c["t"] >= takeover["t"] and c["path"] == "algorithm"]
+    assert after and after[0]["accepted"] and after[0]["command"] == "goto"
+    assert len(events_of(tmp_path, "safety_trip")) == 1
+    assert len(result.recorder.series("leg", "a")) >= 2  # it carried on inside
+
+
 def test_an_operator_command_takes_over(plugins, tmp_path):
     cfg = config(options={"overshoot_m": 8.0}, safety={"recovery_speed_m_s": 0.2}, log_dir=str(tmp_path))
     run = build_run(cfg)
