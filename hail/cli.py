@@ -1,4 +1,4 @@
-"""The ``hail`` command: run, validate, drivers.
+"""The ``hail`` command: run (``--gui``), gui, replay, validate, drivers.
 
 Bad input exits non-zero with a one-line error (no traceback): 2 for a bad
 configuration or usage, 1 for a failed run, 130 after an interrupt. A configuration
@@ -119,11 +119,62 @@ def cmd_run(args) -> int:
             update={"dir": None})})})
     reporter = None if args.quiet or not cfg.run.progress else TerminalReporter()
     console = OperatorConsole() if (cfg.run.autonomy == "manual" or sys.stdin.isatty()) else None
-    result = run(cfg, log_dir=log_dir, reporter=reporter, console=console)
+    the_run, rate = cfg, None
+    if getattr(args, "gui", False) or getattr(args, "foxglove", False):
+        the_run, console, rate = _watched(args, cfg, console)
+    result = run(the_run, log_dir=log_dir, reporter=reporter, console=console, rate=rate)
     _print_summary(result, cfg)
     if result.stopped_by == "interrupt":
         return 130
     return 1 if result.stopped_by == "error" or result.error else 0  # a lost log file fails the run too
+
+
+def _watched(args, cfg, console):
+    """A run someone watches: the GUI and/or the Foxglove server as operator surfaces of the run,
+    and a virtual-time run paced to the wall clock at ``--rate``."""
+    from .assembly import build_run
+    from .console import Consoles
+    from .runner import uses_virtual_time
+
+    if args.rate is not None and not (args.rate > 0 and args.rate < 1e6):
+        raise ConfigError("--rate", "must be a positive number of run seconds per wall second", args.rate,
+                          "e.g. 1 (the wall clock) or 10 (ten times faster)")
+    rate = (args.rate or 1.0) if uses_virtual_time(cfg) else None
+    the_run = build_run(cfg)
+    surfaces = [console]
+    if args.gui:
+        from .gui.server import live_gui
+
+        gui = live_gui(the_run, config_name=Path(args.config).name, host=args.gui_host, port=args.gui_port,
+                       rate=rate)
+        gui.announce()
+        surfaces.append(gui)
+    if args.foxglove:
+        from .foxglove_live import FoxgloveLive
+
+        fox = FoxgloveLive(the_run, port=args.foxglove_port)
+        fox.announce()
+        surfaces.append(fox)
+    return the_run, Consoles(*surfaces), rate
+
+
+def cmd_replay(args) -> int:
+    from .replay import replay
+
+    return replay(args.run_dir, host=args.gui_host, port=args.gui_port, speed=args.speed,
+                  play=not args.paused)
+
+
+def _add_gui_options(r, gui_flag: bool) -> None:
+    from .gui import DEFAULT_PORT
+
+    if gui_flag:
+        r.add_argument("--gui", action="store_true",
+                       help="serve a web page to watch and command the run (docs/gui.md)")
+    r.add_argument("--gui-host", default="127.0.0.1",
+                   help="address the GUI listens on (default 127.0.0.1; any other needs the printed token)")
+    r.add_argument("--gui-port", type=int, default=DEFAULT_PORT,
+                   help=f"GUI port (default {DEFAULT_PORT}; a taken port falls back to the next free one)")
 
 
 def _plugin_command(group: str, key: str):
@@ -146,15 +197,31 @@ def build_parser() -> argparse.ArgumentParser:
     sub = p.add_subparsers(dest="command", required=True)
 
     r = sub.add_parser("run", help="run the algorithm a configuration names")
-    r.add_argument("config", help="YAML configuration file")
-    r.add_argument("--log-dir", help="folder for the run log (default runs/<config>-<time>)")
-    r.add_argument("--log-format", choices=["jsonl", "csv"], help="override run.log.format")
-    r.add_argument("--no-log", action="store_true", help="write no run log")
-    r.add_argument("--duration", type=float, help="override run.duration_s")
-    r.add_argument("--seed", type=int, help="override run.seed")
-    r.add_argument("--driver", help="override defaults.driver for vehicles that name none")
-    r.add_argument("-q", "--quiet", action="store_true", help="no progress display")
+    g = sub.add_parser("gui", help="hail run CONFIG --gui")
+    for parser in (r, g):
+        parser.add_argument("config", help="YAML configuration file")
+        parser.add_argument("--log-dir", help="folder for the run log (default runs/<config>-<time>)")
+        parser.add_argument("--log-format", choices=["jsonl", "csv"], help="override run.log.format")
+        parser.add_argument("--no-log", action="store_true", help="write no run log")
+        parser.add_argument("--duration", type=float, help="override run.duration_s")
+        parser.add_argument("--seed", type=int, help="override run.seed")
+        parser.add_argument("--driver", help="override defaults.driver for vehicles that name none")
+        parser.add_argument("-q", "--quiet", action="store_true", help="no progress display")
+        _add_gui_options(parser, parser is r)
+        parser.add_argument("--rate", type=float, default=None,
+                            help="with --gui or --foxglove, a simulated run goes RATE x the wall clock (default 1)")
+        parser.add_argument("--foxglove", action="store_true",
+                            help="serve the live run to the Foxglove app (its WebSocket server, docs/gui.md)")
+        parser.add_argument("--foxglove-port", type=int, default=8765, help="Foxglove server port (default 8765)")
     r.set_defaults(fn=cmd_run)
+    g.set_defaults(fn=cmd_run, gui=True)
+
+    rp = sub.add_parser("replay", help="play a run log back in the GUI page")
+    rp.add_argument("run_dir", help="a run's log folder (runs/<config>-<time>)")
+    _add_gui_options(rp, False)
+    rp.add_argument("--speed", type=float, default=1.0, help="playback speed (default 1)")
+    rp.add_argument("--paused", action="store_true", help="start paused")
+    rp.set_defaults(fn=cmd_replay)
 
     v = sub.add_parser("validate", help="check a configuration and exit")
     v.add_argument("config")

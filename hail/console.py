@@ -21,7 +21,7 @@ MAX_LINE_BYTES = 4096  # an operator command is a few words; anything longer is 
 _READ_BYTES = 65536
 
 HELP = ("commands: auto on|off [ID] | launch | hold [ID] | land [ID] | takeoff ID ALT_M | "
-        "goto ID X Y Z SPEED | status | stop | help")
+        "goto ID X Y Z SPEED | velocity ID VX VY VZ | status | stop | help")
 
 
 def status_line(v) -> str:
@@ -170,11 +170,6 @@ class OperatorConsole:
     def _refuse_long_line(self) -> None:
         self.say(f"error: line longer than {MAX_LINE_BYTES} bytes refused")
 
-    def _targets(self, args: list[str]):
-        if not args or args[0] == "all":
-            return list(self.swarm)
-        return [self.swarm[args[0]]]
-
     async def execute(self, line: str) -> str:
         """Run one operator command; returns (and prints) the reply."""
         try:
@@ -190,44 +185,85 @@ class OperatorConsole:
     async def _execute(self, words: list[str]) -> str:
         if not words:
             return ""
-        cmd, args = words[0], words[1:]
+        cmd = words[0]
         if cmd == "help":
             return HELP
         if cmd == "status":
             return "\n".join(status_line(v) for v in self.swarm)
-        if cmd == "auto":
-            on = args[0] == "on"
-            if args[0] not in ("on", "off"):
-                raise ValueError("auto takes on or off")
-            if len(args) == 1 and on:
-                self.swarm.set_autonomy(True)
-            else:
-                for v in self._targets(args[1:]):
-                    v.set_autonomy(on)
-            return f"autonomy {'on' if on else 'off'}"
-        if cmd == "launch":
-            lc = self.cfg.run.launch
-            plan = await self.swarm.launch(lc.altitude_m, lc.separation_m, lc.stagger_s, lc.highest_first,
-                                           lc.timeout_s, lc.tolerance_m, autonomy=False,
-                                           arm_timeout_s=lc.arm_timeout_s)
-            return "launched: " + ", ".join(f"{k} at {a:g} m" for k, a in plan.items())
-        if cmd in ("hold", "land"):
-            for v in self._targets(args):
-                await getattr(v, cmd)()
-            return f"{cmd} sent"
-        if cmd == "takeoff":
-            v = self.swarm[args[0]]
-            await v.arm()
-            await v.takeoff(float(args[1]))
-            return f"{v.id} taking off"
-        if cmd == "goto":
-            v = self.swarm[args[0]]
-            x, y, z, speed = (float(a) for a in args[1:5])
-            await v.goto((x, y, z), speed)
-            return f"{v.id} going to ({x:g}, {y:g}, {z:g})"
         if cmd == "stop":
             self.stop_requested = True
             if self._stop is not None:
                 self._stop()
             return "stopping"
-        raise ValueError(f"unknown command '{cmd}'; {HELP}")
+        return await swarm_command(self.swarm, self.cfg, words)
+
+
+def _targets(swarm, args: list[str]):
+    if not args or args[0] == "all":
+        return list(swarm)
+    return [swarm[args[0]]]
+
+
+async def swarm_command(swarm, cfg, words: list[str]) -> str:
+    """One operator command to the swarm, as words (``goto ferry1 1 2 1.5 0.5``), through the
+    operator path; returns the reply. Raises what the command raises (``CommandRejected`` with
+    its reason, ``KeyError`` for an unknown vehicle, ``ValueError``/``IndexError`` for bad words):
+    the terminal console and the GUI each show it their way."""
+    cmd, args = words[0], words[1:]
+    if cmd == "auto":
+        on = args[0] == "on"
+        if args[0] not in ("on", "off"):
+            raise ValueError("auto takes on or off")
+        if len(args) == 1 and on:
+            swarm.set_autonomy(True)
+        else:
+            for v in _targets(swarm, args[1:]):
+                v.set_autonomy(on)
+        return f"autonomy {'on' if on else 'off'}"
+    if cmd == "launch":
+        lc = cfg.run.launch
+        plan = await swarm.launch(lc.altitude_m, lc.separation_m, lc.stagger_s, lc.highest_first,
+                                  lc.timeout_s, lc.tolerance_m, autonomy=False, arm_timeout_s=lc.arm_timeout_s)
+        return "launched: " + ", ".join(f"{k} at {a:g} m" for k, a in plan.items())
+    if cmd in ("hold", "land"):
+        for v in _targets(swarm, args):
+            await getattr(v, cmd)()
+        return f"{cmd} sent"
+    if cmd == "takeoff":
+        v = swarm[args[0]]
+        await v.arm()
+        await v.takeoff(float(args[1]))
+        return f"{v.id} taking off"
+    if cmd == "goto":
+        v = swarm[args[0]]
+        x, y, z, speed = (float(a) for a in args[1:5])
+        await v.goto((x, y, z), speed)
+        return f"{v.id} going to ({x:g}, {y:g}, {z:g})"
+    if cmd == "velocity":
+        v = swarm[args[0]]
+        vx, vy, vz = (float(a) for a in args[1:4])
+        await v.set_velocity((vx, vy, vz))
+        return f"{v.id} at velocity ({vx:g}, {vy:g}, {vz:g}) m/s"
+    raise ValueError(f"unknown command '{cmd}'; {HELP}")
+
+
+class Consoles:
+    """Several operator surfaces (the terminal and the GUI) as the one console a run takes."""
+
+    def __init__(self, *consoles):
+        self.consoles = [c for c in consoles if c is not None]
+
+    @property
+    def stop_requested(self) -> bool:
+        return any(getattr(c, "stop_requested", False) for c in self.consoles)
+
+    def attach(self, swarm, cfg, stop=None) -> None:
+        for c in self.consoles:
+            c.attach(swarm, cfg, stop=stop)
+
+    async def detach(self) -> None:
+        """Detach each one (each awaited, whatever another's failure)."""
+        results = await asyncio.gather(*(c.detach() for c in self.consoles), return_exceptions=True)
+        for r in results:
+            if isinstance(r, BaseException):
+                raise r

@@ -63,14 +63,15 @@ def uses_virtual_time(cfg: Config) -> bool:
 
 
 def run(config: Config | Run | str | Path, *, log_dir: str | Path | None = None, reporter: Reporter | None = None,
-        console: Any = None, stop_on_signals: bool = True) -> RunResult:
+        console: Any = None, stop_on_signals: bool = True, rate: float | None = None) -> RunResult:
     """Run a configuration (or a ``Run`` from ``build_run``) to the end on the loop its drivers need.
     Ctrl-C and SIGTERM stop it cleanly (``stop_on_signals``; a sweep of many short runs turns it
-    off and handles Ctrl-C itself)."""
+    off and handles Ctrl-C itself). ``rate``: a virtual-time run paced to ``rate`` x the wall clock
+    (someone is watching); real-time runs ignore it."""
     if isinstance(config, (str, Path)):
         config = load_config(config)
     virtual = uses_virtual_time(config.config if isinstance(config, Run) else config)
-    factory = VirtualTimeLoop if virtual else asyncio.new_event_loop
+    factory = (lambda: VirtualTimeLoop(rate=rate)) if virtual else asyncio.new_event_loop
     with asyncio.Runner(loop_factory=factory) as runner:
         return runner.run(run_async(config, log_dir=log_dir, reporter=reporter, console=console,
                                     stop_on_signals=stop_on_signals))
@@ -133,6 +134,8 @@ async def run_async(config: Config | Run, *, log_dir: str | Path | None = None, 
     folder = log_dir or cfg.run.log.dir
     log = RunLog(folder, cfg.run.log.format, cfg.run.log.states) if folder else None
     stop_logging = the_run.events.listen(log.write) if log else None
+    if log is not None:  # the map a replay shows (hail replay)
+        _write_scene(folder, the_run)
 
     result = RunResult("error", "virtual" if virtual else "real", 0.0, 0.0, recorder=the_run.recorder,
                        log_dir=str(folder) if folder else None)
@@ -240,6 +243,15 @@ async def _touchdown(v: Vehicle) -> None:
         await v.wait_until(lambda s: not s.in_air, LAND_TIMEOUT_S)
     except (TimeoutError, HailError):
         pass
+
+
+def _write_scene(folder, the_run: Run) -> None:
+    from .gui.scene import scene_of, write_scene
+
+    try:
+        write_scene(folder, scene_of(the_run))
+    except OSError:
+        pass  # the log itself reports an unwritable folder
 
 
 def _safe_summary(algorithm) -> dict:

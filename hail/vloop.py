@@ -13,6 +13,11 @@ never advances raise ``LivelockError``. A coroutine that never yields at all
 (one callback that never returns) is interrupted inside that callback by a
 watchdog thread, and a SIGINT/SIGTERM arriving while one callback has run for
 over a second interrupts it the same way, so such a run still stops on a signal.
+
+With ``rate`` set (a run a person watches, ``hail run --gui``) the loop is paced to the wall
+clock: virtual time never runs ahead of ``rate`` times the wall time, and the wait for the next
+timer is a real wait on the sockets (a web server on the loop answers during it). A run that
+falls behind is re-anchored rather than let race to catch up.
 """
 
 from __future__ import annotations
@@ -31,6 +36,38 @@ from .errors import DeadlockError, LivelockError
 _POLL_EVERY = 64  # busy iterations between real polls of the file descriptors
 LIVELOCK_AFTER_S = 20.0  # wall seconds without the virtual clock advancing: far beyond any sane callback burst
 _SIGNAL_BUSY_S = 1.0  # a signal arriving while one callback has run this long interrupts that callback
+_PACED_WAIT_S = 0.1  # paced: one real wait at most this long, so the watchdogs see the clock move
+_PACED_MAX_LAG_S = 0.5  # paced: wall seconds behind schedule after which the pace is re-anchored
+
+
+class _Pacer:
+    """Virtual time at ``rate`` x wall time from an anchor (wall, virtual)."""
+
+    def __init__(self, rate: float):
+        if not (rate > 0 and math.isfinite(rate)):
+            raise ValueError(f"rate must be a positive finite number, not {rate!r}")
+        self.rate = rate
+        self._anchor: tuple[float, float] | None = None  # (wall_s, virtual_s)
+
+    def wait(self, loop: "VirtualTimeLoop", real: selectors.BaseSelector, timeout_s: float):
+        """Wait (really) towards the timer ``timeout_s`` virtual seconds ahead; advance the clock
+        by what the wall allowed."""
+        now_v, wall = loop._virtual_now_s, time.monotonic()
+        if self._anchor is None or (wall - self._anchor[0]) * self.rate + self._anchor[1] - now_v \
+                > _PACED_MAX_LAG_S * self.rate:
+            self._anchor = (wall, now_v)
+        wall0, v0 = self._anchor
+        target_v = now_v + timeout_s
+        wait_s = min(wall0 + (target_v - v0) / self.rate - wall, _PACED_WAIT_S)
+        events = real.select(max(0.0, wait_s))
+        allowed_v = v0 + (time.monotonic() - wall0) * self.rate
+        if allowed_v >= target_v:
+            loop._advance(timeout_s)  # lands exactly on the timer's deadline
+        elif allowed_v > now_v:
+            loop._advance(allowed_v - now_v)
+        else:
+            loop._progress_wall_s = time.monotonic()
+        return events
 
 
 class _VirtualSelector(selectors.BaseSelector):
@@ -69,6 +106,8 @@ class _VirtualSelector(selectors.BaseSelector):
                 )
             return events
         if timeout > 0:
+            if self._loop.pacer is not None:
+                return self._loop.pacer.wait(self._loop, self._real, timeout)
             self._loop._advance(timeout)
             return self._real.select(0)
         self._loop._unstick()
@@ -85,8 +124,10 @@ class _VirtualSelector(selectors.BaseSelector):
 class VirtualTimeLoop(asyncio.SelectorEventLoop):
     """``asyncio.SelectorEventLoop`` whose ``time()`` is virtual and starts at 0."""
 
-    def __init__(self, deadlock_grace_s: float = 0.25, livelock_after_s: float | None = None):
+    def __init__(self, deadlock_grace_s: float = 0.25, livelock_after_s: float | None = None,
+                 rate: float | None = None):
         self._virtual_now_s = 0.0
+        self.pacer = _Pacer(rate) if rate is not None else None  # None: as fast as the callbacks run
         self.livelock_after_s = LIVELOCK_AFTER_S if livelock_after_s is None else livelock_after_s
         self._progress_wall_s = time.monotonic()  # last clock advance (or wait for real events)
         self._step_wall_s = self._progress_wall_s  # start of the current loop iteration
@@ -173,8 +214,9 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
             self._virtual_now_s = math.nextafter(now_s, math.inf)
 
 
-def new_virtual_loop(deadlock_grace_s: float = 0.25, livelock_after_s: float | None = None) -> VirtualTimeLoop:
-    return VirtualTimeLoop(deadlock_grace_s, livelock_after_s)
+def new_virtual_loop(deadlock_grace_s: float = 0.25, livelock_after_s: float | None = None,
+                     rate: float | None = None) -> VirtualTimeLoop:
+    return VirtualTimeLoop(deadlock_grace_s, livelock_after_s, rate)
 
 
 def run_virtual(coro, *, deadlock_grace_s: float = 0.25, livelock_after_s: float | None = None):
