@@ -70,6 +70,7 @@ class CflibBridge:
         self.cf = _StagedCrazyflie(rw_cache=cache_dir, on_stage=self._stage_from_thread)
         self.on_lost: Callable[[str], None] | None = None  # called on the loop when cflib loses the link
         self.on_arm_reply: Callable[[bool, bool], None] | None = None  # success, is armed
+        self.on_hl_answer: Callable[[int, int], None] | None = None  # command byte, result
         self._open = False
 
     # -- thread -> loop ---------------------------------------------------------
@@ -121,6 +122,11 @@ class CflibBridge:
         if len(data) >= 3 and data[0] == SUPERVISOR_ARM_REPLY and self.on_arm_reply is not None:
             self._post(self.on_arm_reply, bool(data[1]), bool(data[2]))
 
+    def _on_high_level(self, pk) -> None:
+        data = bytes(pk.data)
+        if len(data) >= 4 and self.on_hl_answer is not None:
+            self._post(self.on_hl_answer, data[0], data[3])
+
     def _on_fully_connected(self, uri) -> None:
         self._post(self._succeed)
 
@@ -166,6 +172,7 @@ class CflibBridge:
         cf.add_port_callback(CRTPPort.LINKCTRL, self._on_link_source)
         cf.add_port_callback(CRTPPort.PLATFORM, self._on_platform)
         cf.add_port_callback(CRTPPort.SUPERVISOR, self._on_supervisor)
+        cf.add_port_callback(CRTPPort.SETPOINT_HL, self._on_high_level)
         cf.fully_connected.add_callback(self._on_fully_connected)
         cf.connection_failed.add_callback(self._on_connection_failed)
         cf.connection_lost.add_callback(self._on_connection_lost)

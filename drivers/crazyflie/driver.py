@@ -28,7 +28,7 @@ from hail.types import Telemetry, Vec3
 
 from .feed import POSE_BLOCK, POSE_VARIABLES, STATUS_BLOCK, STATUS_VARIABLES, Feed, period_ms
 from .mocap import ExtposSender, MocapOptions, make_source
-from .results import rejected, translate
+from .results import HL_GO_TO_2, HL_LAND_2, HL_TAKEOFF_2, hl_refusal, rejected, translate
 from .uri import CrazyflieUri, parse_address
 
 log = logging.getLogger(__name__)
@@ -37,6 +37,11 @@ DEFAULT_CACHE_DIR = os.path.join(os.path.expanduser("~"), ".cache", "hail", "cra
 MIN_GOTO_S = 0.2  # the shortest high-level move (a goto to where it is already)
 MIN_VERTICAL_S = 1.0  # the shortest takeoff or landing
 POLL_S = 0.02
+# The high-level commander answers each command; a command or answer lost on the way is sent again
+# (a takeoff or an absolute go_to or land sent twice does what it did once).
+HL_ANSWER_S = 0.3
+HL_TRIES = 5
+NOTIFY_COPIES = 3
 
 
 class CrazyflieDriver(Driver):
@@ -86,6 +91,7 @@ class CrazyflieDriver(Driver):
         self._stream = None  # VelocityStream
         self._extpos: ExtposSender | None = None
         self._arm_reply: asyncio.Future | None = None
+        self._hl_waiters: dict[int, asyncio.Future] = {}
 
     # -- lifecycle ---------------------------------------------------------
     async def connect(self, timeout_s: float = 10.0) -> None:
@@ -100,6 +106,7 @@ class CrazyflieDriver(Driver):
         self.bridge = bridge = CflibBridge(self.uri, self.cache_dir, self.resend, self.opts.command_timeout_s)
         bridge.on_lost = lambda why: self.feed is not None and self.feed.link_down(f"cflib: {why}")
         bridge.on_arm_reply = self._on_arm_reply
+        bridge.on_hl_answer = self._on_hl_answer
         self.feed = Feed(self.opts.link_timeout_s, self._samples.put, self._on_link, self._position_ok)
         try:
             if self.opts.mocap is not None:
@@ -206,11 +213,41 @@ class CrazyflieDriver(Driver):
         except Exception as exc:
             raise translate(exc, command) from exc
 
+    def _on_hl_answer(self, cmd: int, ret: int) -> None:
+        waiter = self._hl_waiters.get(cmd)
+        if waiter is not None and not waiter.done():
+            waiter.set_result(ret)
+
+    async def _high_level(self, command: str, cmd: int, fn, *args) -> None:
+        """A high-level command, sent until the firmware answers; its refusal in the firmware's words."""
+        loop = asyncio.get_running_loop()
+        for attempt in range(1, HL_TRIES + 1):
+            waiter = self._hl_waiters[cmd] = loop.create_future()
+            try:
+                await self._call(command, fn, *args)
+                ret = await asyncio.wait_for(waiter, HL_ANSWER_S)
+            except asyncio.TimeoutError:
+                if not self.feed.connected:
+                    raise LinkError(f"{self.vehicle_id}: {command}: link lost") from None
+                continue
+            finally:
+                if self._hl_waiters.get(cmd) is waiter:
+                    del self._hl_waiters[cmd]
+            if ret == 0 or (ret == 1 and cmd == HL_TAKEOFF_2 and attempt > 1):
+                return  # (a takeoff refused as "not stopped" after a resend: the first one took)
+            raise hl_refusal(command, cmd, ret)
+        raise LinkError(f"{self.vehicle_id}: {command}: no answer from the high-level commander "
+                        f"after {HL_TRIES} tries")
+
     async def _to_high_level(self, command: str) -> None:
         """Stop the setpoint stream and hand control back to the high-level commander."""
         if self._stream is not None and self._stream.running:
             await self._stream.stop()
-            await self._call(f"{command} (notify setpoint stop)", self.bridge.cf.commander.send_notify_setpoint_stop, 0)
+            # Not answered, and lost it would leave the setpoints' priority on (every high-level command
+            # then accepted, not flown): sent a few times, which is the same as once.
+            for _ in range(NOTIFY_COPIES):
+                await self._call(f"{command} (notify setpoint stop)",
+                                 self.bridge.cf.commander.send_notify_setpoint_stop, 0)
 
     async def _emergency_stop(self) -> None:
         await self._stream.stop()
@@ -223,8 +260,8 @@ class CrazyflieDriver(Driver):
         p, v = self.feed.position, self.feed.velocity
         brake_s = max(MIN_GOTO_S * 2.5, v.norm() / self.opts.hold_decel_m_s2)
         stop = p + v.scale(brake_s / 2)  # braking evenly from v covers v * t / 2
-        await self._call("hold", self.bridge.cf.high_level_commander.go_to, stop.x, stop.y, stop.z,
-                         math.radians(self.feed.yaw_deg), brake_s, False, False)
+        await self._high_level("hold", HL_GO_TO_2, self.bridge.cf.high_level_commander.go_to,
+                               stop.x, stop.y, stop.z, math.radians(self.feed.yaw_deg), brake_s, False, False)
         self.feed.target = stop
 
     # -- commands ----------------------------------------------------------
@@ -241,17 +278,18 @@ class CrazyflieDriver(Driver):
         self._arm_reply = loop.create_future()
         await self._call("arm", self.bridge.cf.supervisor.send_arming_request, True)
         deadline_s = loop.time() + self.opts.command_timeout_s
-        while not self.feed.armed:
-            if self._arm_reply.done():
-                success, is_armed = self._arm_reply.result()
+        answered_armed = False
+        while not self.feed.armed:  # telemetry shows it: the next command is judged on telemetry
+            if self._arm_reply.done() and not answered_armed:
+                success, answered_armed = self._arm_reply.result()
                 if not success:
                     sup = self.feed.supervisor
                     raise rejected("arm", "the supervisor refused to arm" + (f" (state: {sup.words()})" if sup else ""))
-                if is_armed:
-                    break
             if not self.feed.connected:
                 raise LinkError(f"{self.vehicle_id}: arm: link lost")
             if loop.time() >= deadline_s:
+                if answered_armed:
+                    return  # armed, by its word; telemetry is late
                 raise LinkError(f"{self.vehicle_id}: arm: no answer from the supervisor within "
                                 f"{self.opts.command_timeout_s:g} s")
             await asyncio.sleep(POLL_S)
@@ -262,7 +300,8 @@ class CrazyflieDriver(Driver):
         await self._to_high_level("takeoff")
         p = self.feed.position
         duration_s = max(MIN_VERTICAL_S, abs(altitude_m - p.z) / self.opts.takeoff_speed_m_s)
-        await self._call("takeoff", self.bridge.cf.high_level_commander.takeoff, altitude_m, duration_s, 0, None)
+        await self._high_level("takeoff", HL_TAKEOFF_2, self.bridge.cf.high_level_commander.takeoff,
+                               altitude_m, duration_s, 0, None)
         self.feed.target = Vec3(p.x, p.y, altitude_m)
 
     async def land(self) -> None:
@@ -271,8 +310,8 @@ class CrazyflieDriver(Driver):
             await self._to_high_level("land")
             z = self.feed.position.z
             duration_s = max(MIN_VERTICAL_S, (z - self.opts.ground_z_m) / self.opts.land_speed_m_s)
-            await self._call("land", self.bridge.cf.high_level_commander.land, self.opts.ground_z_m, duration_s,
-                             0, None)
+            await self._high_level("land", HL_LAND_2, self.bridge.cf.high_level_commander.land,
+                                   self.opts.ground_z_m, duration_s, 0, None)
         except HailError as exc:
             if self.opts.emergency_stop_on_land_failure and self.feed.in_air:
                 log.error("%s: land failed (%s): emergency stop", self.vehicle_id, exc)
@@ -294,8 +333,8 @@ class CrazyflieDriver(Driver):
         await self._to_high_level("goto")
         duration_s = max(MIN_GOTO_S, self.feed.position.dist(target) / speed_m_s)
         # linear: a straight line at constant speed (the default polynomial peaks near twice the mean)
-        await self._call("goto", self.bridge.cf.high_level_commander.go_to, target.x, target.y, target.z,
-                         math.radians(self.feed.yaw_deg), duration_s, False, True)
+        await self._high_level("goto", HL_GO_TO_2, self.bridge.cf.high_level_commander.go_to,
+                               target.x, target.y, target.z, math.radians(self.feed.yaw_deg), duration_s, False, True)
         self.feed.target = target
 
     async def set_velocity(self, velocity: Vec3) -> None:

@@ -8,6 +8,8 @@ firmware ``supervisor.c``), and a connect that does not finish says which step n
 
 from __future__ import annotations
 
+import errno
+import os
 from dataclasses import dataclass
 
 from hail.errors import CommandRejected, DriverError, HailError, LinkError, Reason
@@ -139,3 +141,28 @@ def translate(exc: BaseException, command: str) -> HailError:
     if isinstance(exc, AttributeError) and "log configuration" in text:
         return CommandRejected(Reason.INVALID, text, command)
     return DriverError(f"{command}: {type(exc).__name__}: {text}")
+
+
+# High-level commander commands (crtp_commander_high_level.c) and their answers: the firmware
+# echoes the first three bytes of the command with the result in the fourth.
+HL_STOP, HL_TAKEOFF_2, HL_LAND_2, HL_GO_TO_2 = 3, 7, 8, 12
+_HL_WORDS = {
+    1: {HL_TAKEOFF_2: "the planner refuses a takeoff unless it is stopped (it is flying or taking off already)",
+        HL_LAND_2: "the planner refuses to land (it is landing already)"},
+    errno.EBUSY: "the high-level commander is blocked (EBUSY)",
+    errno.ENOEXEC: "the firmware does not know this high-level command (ENOEXEC)",
+    errno.EINVAL: "the firmware found the command malformed (EINVAL)",
+}
+
+
+def hl_refusal(command: str, cmd: int, ret: int) -> CommandRejected:
+    """The high-level commander's non-zero answer ``ret`` to command byte ``cmd``."""
+    words = _HL_WORDS.get(ret)
+    if isinstance(words, dict):
+        words = words.get(cmd)
+    if words is None:
+        name = errno.errorcode.get(ret)
+        words = f"the high-level commander answered {ret}" + (f" ({name}: {os.strerror(ret)})" if name else "")
+    reason = Reason.UNSUPPORTED if ret == errno.ENOEXEC else Reason.INVALID if ret == errno.EINVAL \
+        else Reason.VEHICLE_REJECTED
+    return CommandRejected(reason, words, command)
