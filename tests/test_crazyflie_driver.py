@@ -270,11 +270,21 @@ class DroppingPeer:
         self.sock.close()
 
 
+def open_link(port: int) -> cflink.ResendingUdpLink:
+    uri = f"udp://127.0.0.1:{port}"
+    cflink.use_resending(uri)
+    link = cflink.ResendingUdpLink()
+    try:
+        link.connect(uri, None, None)
+    finally:
+        cflink.use_resending(uri, False)
+    return link
+
+
 @pytest.mark.parametrize("drop", [1, 3])
 def test_an_unanswered_request_is_resent_until_answered(drop):
     peer = DroppingPeer(drop)
-    link = cflink.ResendingUdpLink()
-    link.connect(f"udp://127.0.0.1:{peer.port}", None, None)
+    link = open_link(peer.port)
     try:
         request = CRTPPacket()
         request.set_header(cflink.PARAM, 1)  # a parameter read, id 7
@@ -293,8 +303,7 @@ def test_an_unanswered_request_is_resent_until_answered(drop):
 
 def test_a_stream_packet_is_sent_once():
     peer = DroppingPeer(drop=100)
-    link = cflink.ResendingUdpLink()
-    link.connect(f"udp://127.0.0.1:{peer.port}", None, None)
+    link = open_link(peer.port)
     try:
         setpoint = CRTPPacket()
         setpoint.set_header(0x07, 0)
@@ -310,23 +319,20 @@ def test_a_stream_packet_is_sent_once():
         peer.close()
 
 
-def test_the_link_is_registered_with_cflib_for_udp_and_can_be_opted_out():
+def test_the_link_is_registered_with_cflib_for_the_uris_it_carries():
     import cflib.crtp
     cflink.install()
     cflink.install()  # once only
     assert cflib.crtp.CLASSES.count(cflink.ResendingUdpLink) == 1
     assert cflib.crtp.CLASSES[0] is cflink.ResendingUdpLink
-    port = free_port_range(1)
-    uri = f"udp://127.0.0.1:{port}"
-    driver = cflib.crtp.get_link_driver(uri)
-    try:
-        assert isinstance(driver, cflink.ResendingUdpLink)
-    finally:
-        driver.close()
-    cflink.use_plain_udp(uri, True)
+    uri = f"udp://127.0.0.1:{free_port_range(1)}"
+    cflink.use_resending(uri, True)
     try:
         driver = cflib.crtp.get_link_driver(uri)
-        assert type(driver).__name__ == "UdpDriver"
+        assert isinstance(driver, cflink.ResendingUdpLink)
         driver.close()
     finally:
-        cflink.use_plain_udp(uri, False)
+        cflink.use_resending(uri, False)
+    driver = cflib.crtp.get_link_driver(uri)  # other URIs, and other cflib users: cflib's own driver
+    assert type(driver).__name__ == "UdpDriver"
+    driver.close()

@@ -59,7 +59,7 @@ class CflibBridge:
         self.call_timeout_s = call_timeout_s
         resending.install()
         if uri.is_udp:
-            resending.use_plain_udp(uri.uri, not resend)
+            resending.use_resending(uri.uri, resend)
         if cache_dir:
             os.makedirs(cache_dir, exist_ok=True)
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -214,8 +214,6 @@ class CflibBridge:
             except LinkError as exc:
                 log.warning("%s", exc)
         self._worker.shutdown(wait=False)
-        if self.uri.is_udp:
-            resending.use_plain_udp(self.uri.uri, False)
         self._loop = None
 
 

@@ -108,8 +108,9 @@ class RoundTrip:
 class ResendingUdpLink(CRTPDriver):
     """cflib link driver for ``udp://HOST:PORT`` that resends unanswered requests."""
 
-    #: URIs left to cflib's own UdpDriver (the driver's ``resend: false``)
-    plain_uris: set[str] = set()
+    #: the ``udp://`` URIs this link carries (``use_resending``); any other is left to cflib's UdpDriver,
+    #: so that registering it changes nothing for cflib users in the same process
+    uris: set[str] = set()
     #: every link open now (tests and benchmarks read their counters)
     instances: "weakref.WeakSet[ResendingUdpLink]" = weakref.WeakSet()
 
@@ -130,8 +131,8 @@ class ResendingUdpLink(CRTPDriver):
 
     # -- cflib's driver interface ------------------------------------------------
     def connect(self, uri, radio_link_statistics_callback, link_error_callback):
-        if not uri.startswith("udp://") or uri in self.plain_uris:
-            raise WrongUriType("not a udp:// URI for the resending link")
+        if not uri.startswith("udp://") or uri not in self.uris:
+            raise WrongUriType("not a udp:// URI of the resending link")
         if self._socket is not None:
             raise Exception("link already open")
         parsed = urlparse(uri)
@@ -270,7 +271,7 @@ _install_lock = threading.Lock()
 
 
 def install() -> None:
-    """Make cflib's drivers ready, with this link first in line for ``udp://`` URIs."""
+    """Make cflib's drivers ready, with this link first in line for the ``udp://`` URIs it carries."""
     import cflib.crtp
 
     with _install_lock:
@@ -280,9 +281,10 @@ def install() -> None:
             cflib.crtp.CLASSES.insert(0, ResendingUdpLink)
 
 
-def use_plain_udp(uri: str, plain: bool) -> None:
-    """``plain``: ``uri`` goes through cflib's own UdpDriver (no resending)."""
-    if plain:
-        ResendingUdpLink.plain_uris.add(uri)
+def use_resending(uri: str, resend: bool = True) -> None:
+    """``resend``: cflib opens ``uri`` (a ``udp://`` URI) with this link; else with its own UdpDriver."""
+    install()
+    if resend:
+        ResendingUdpLink.uris.add(uri)
     else:
-        ResendingUdpLink.plain_uris.discard(uri)
+        ResendingUdpLink.uris.discard(uri)
