@@ -45,9 +45,9 @@ STOPPED_M_S = 0.3  # a braked vehicle is still (a noisy velocity estimate is not
 LEG_SLACK_S = 15.0  # a recovery leg may take this much longer than distance / speed
 LEG_FACTOR = 2.0
 LEG_MIN_TOLERANCE_M = 0.3  # a recovery leg is flown to within half the inset, or this
-# The phases in which the autopilot flies the vertical on its own (climb and descent rates), and
-# a vehicle rises from or sinks to the ground through the bottom of the altitude band.
-_VERTICAL_OWN = frozenset({"takeoff", "land"})
+# A takeoff and a landing: the autopilot flies the vertical on its own (its climb and descent
+# rates), and the vehicle rises from or sinks to the ground through the bottom of the altitude band.
+TAKEOFF_NEAR_M = 0.5  # a takeoff's climb is over this close to its altitude
 
 
 @dataclass(frozen=True)
@@ -294,7 +294,7 @@ class SafetyMonitor:
         self._update_calm()
 
     def _judge(self, tel: Telemetry, now_s: float) -> None:
-        own_vertical = self._v.last_motion in _VERTICAL_OWN
+        own_vertical = self._own_vertical(tel.position.z)
         fast = self._too_fast(tel.velocity, own_vertical)
         out = self._fence is not None and self._outside(tel.position, own_vertical)
         if not (fast or out or self._suppressed or self._braking or self._speed_win.since_s is not None
@@ -306,6 +306,16 @@ class SafetyMonitor:
             self._suppressed = False
         self._step(self._speed_win, fast, now_s, self._trip_speed)
         self._step(self._fence_win, out, now_s, self._trip_fence)
+
+    def _own_vertical(self, z_m: float) -> bool:
+        """Is the autopilot flying the vertical on its own: landing, or climbing to a takeoff's
+        altitude (until within TAKEOFF_NEAR_M of it)?"""
+        v = self._v
+        if v.last_motion == "land":
+            return True
+        if v.last_motion == "takeoff":
+            return z_m < v.last_motion_args.get("altitude_m", math.inf) - TAKEOFF_NEAR_M
+        return False
 
     def _too_fast(self, vel: Vec3, own_vertical: bool) -> bool:
         h2 = vel.x * vel.x + vel.y * vel.y
@@ -372,16 +382,15 @@ class SafetyMonitor:
             if win.for_s > 0:
                 # Look again when the window ends, with the state of that instant (a driver may
                 # report nothing in between).
-                win.timer = asyncio.get_running_loop().call_later(win.for_s, self._recheck)
+                win.timer = asyncio.get_running_loop().call_later(win.for_s, self._recheck, win)
                 return
         if now_s - win.since_s >= win.for_s - 1e-9:  # (the timer's instant, less rounding)
             duration_s = now_s - win.since_s
             win.clear()
             trip(duration_s)
 
-    def _recheck(self) -> None:
-        self._fence_win.timer = None
-        self._speed_win.timer = None
+    def _recheck(self, win: _Window) -> None:
+        win.timer = None
         tel = self._v._telemetry_now()
         if tel is None or not self.watching:
             return

@@ -86,6 +86,7 @@ class Vehicle:
         self._state_cache: tuple | None = None  # (telemetry, time, target, autonomy, State)
         self.counts = {"accepted": 0, "rejected": 0, "cancelled": 0}
         self.last_motion: str | None = None  # the latest motion command that reached the driver
+        self.last_motion_args: dict = {}  # and its arguments (a takeoff's altitude_m)
         # Bounds on telemetry (hail.safety_monitor); None when the configuration turns it off.
         self.safety_monitor = SafetyMonitor(self, safety) if safety is not None and safety.enabled else None
         self.agent = MobilityAgent(self)
@@ -341,7 +342,7 @@ class Vehicle:
         except Exception as exc:  # a driver bug: surface it, in our tree
             raise DriverError(f"{self.id}: driver '{self.driver.name}' failed in {command}: {exc!r}") from exc
         if order.motion:
-            self.last_motion = command
+            self.last_motion, self.last_motion_args = command, order.args
         self._log_command(path, command, True, None, "", order.args)
 
     async def run_algorithm(self, command: str, build: Callable[[], Order]) -> None:

@@ -406,15 +406,23 @@ def test_margins_absorb_estimate_noise_at_the_edge():
     run_virtual(main())
 
 
-def test_vertical_speed_trips_but_not_in_a_takeoff():
+def test_vertical_speed_trips_but_not_in_a_takeoffs_climb():
     async def main():
         events = []
         v = _watched(events, speed_for_s=0.5)
-        v.last_motion = "takeoff"
+        v.last_motion, v.last_motion_args = "takeoff", {"altitude_m": 6.0}
         for _ in range(20):
             _feed(v, (0, 0, 5), (0, 0, 1.5))
             await clock.sleep(0.1)
         assert _trips(events) == []
+        for _ in range(20):  # near its takeoff altitude the climb is the vehicle's own no more
+            _feed(v, (0, 0, 5.6), (0, 0, 1.5))
+            await clock.sleep(0.1)
+        trips = _trips(events)
+        assert trips and trips[0]["reason"] == "SPEED_LIMIT"
+        await v.safety_monitor.stop()
+        events.clear()
+        v = _watched(events, speed_for_s=0.5)
         v.last_motion = "goto"
         for _ in range(10):
             _feed(v, (0, 0, 5), (0, 0, 1.5))
