@@ -32,11 +32,11 @@ algorithm:
   name: aggregation
   params:
     altitude_m: 1.5
-    attraction_gain: 480.0
-    repulsion_gain: 480.0
+    attraction_gain: 440.0     # fitted on the 1.25 x 0.75 m rectangle (docs/aggregation.md)
+    repulsion_gain: 440.0      # tied to the attraction gain
     max_speed_m_s: 2.0
     exchange_range_m: 0.35
-    return_tolerance_m: 0.03
+    return_tolerance_m: 0.035   # fitted with the gain
     safety_distance_m: 0.25
     wait_max_s: 1.0
 

@@ -33,13 +33,13 @@ class AggregationParams(BaseModel):
     control_rate_hz: float = Field(default=10.0, gt=0, le=1000)
     altitude_m: float = Field(default=1.5, gt=0, le=MAX_COORD_M)  # vertices above their user nodes
     # the open parameters (docs/aggregation.md): the field's gains and the speed bounds
-    attraction_gain: float = Field(default=480.0, gt=0, allow_inf_nan=False)  # m^2/s per unit gradient
-    repulsion_gain: float = Field(default=480.0, ge=0, allow_inf_nan=False)
+    attraction_gain: float = Field(default=440.0, gt=0, allow_inf_nan=False)  # m^2/s per unit gradient
+    repulsion_gain: float = Field(default=440.0, ge=0, allow_inf_nan=False)
     max_speed_m_s: float = Field(default=2.0, gt=0, allow_inf_nan=False)
     max_vertical_speed_m_s: float = Field(default=1.0, gt=0, allow_inf_nan=False)
     # the thresholds
     exchange_range_m: float = Field(default=0.35, gt=0, le=MAX_COORD_M)  # met: the pair this close
-    return_tolerance_m: float = Field(default=0.03, gt=0, le=MAX_COORD_M)  # back: this near the vertex
+    return_tolerance_m: float = Field(default=0.035, gt=0, le=MAX_COORD_M)  # back: this near the vertex
     safety_distance_m: float = Field(default=0.25, gt=0, le=MAX_COORD_M)  # never closer (measured)
     rendezvous_timeout_s: float = Field(default=60.0, gt=0, le=MAX_WAIT_S)  # a cycle ends after this anyway
     exchange_wait_s: float = Field(default=0.05, gt=0, le=MAX_WAIT_S)  # one data request's wait

@@ -38,10 +38,12 @@ def tracks_of(kwargs: dict) -> tuple[list, list, list]:
 def plot_tracks(path, panels) -> None:
     """One panel per rectangle: ``(tracks, meeting points, vertices, size)``."""
     Figure, FigureCanvasAgg = require_matplotlib()
-    fig = Figure(figsize=(5 * len(panels), 4.2), dpi=100)
+    cols = min(2, len(panels))
+    rows = (len(panels) + cols - 1) // cols
+    fig = Figure(figsize=(6.5 * cols, 4.5 * rows), dpi=100)
     FigureCanvasAgg(fig)
     for k, (tracks, points, vertices, size) in enumerate(panels):
-        ax = fig.add_subplot(1, len(panels), k + 1)
+        ax = fig.add_subplot(rows, cols, k + 1)
         xs = [v[0] for v in vertices] + [vertices[0][0]]
         ys = [v[1] for v in vertices] + [vertices[0][1]]
         ax.plot(xs, ys, color="grey", linestyle=":", linewidth=1)
