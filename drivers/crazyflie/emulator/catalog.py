@@ -12,6 +12,7 @@ estimate, ``hlCommander.groupmask`` sets the high-level group).
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import Callable, NamedTuple
 
 from hail.types import Vec3
@@ -132,6 +133,12 @@ def param_table(vehicle: Vehicle, serial: int, on_group_mask: Callable[[int], No
         if value:
             on_reset_estimate()
 
+    def limit(field_name: str):
+        def write(value):
+            if value > 0 and math.isfinite(value):
+                vehicle.limits = replace(vehicle.limits, **{field_name: float(value)})
+        return write
+
     lim = vehicle.limits
     return ParamTable([
         Param("firmware", "revision0", T.PARAM_UINT32, FIRMWARE_REVISION0, read_only=True),
@@ -151,9 +158,8 @@ def param_table(vehicle: Vehicle, serial: int, on_group_mask: Callable[[int], No
         Param("hlCommander", "vtoff", T.PARAM_FLOAT, 0.5),
         Param("hlCommander", "vland", T.PARAM_FLOAT, 0.5),
         Param("hlCommander", "groupmask", T.PARAM_UINT8, 0, on_write=lambda v: on_group_mask(int(v))),
-        Param("posCtlPid", "xVelMax", T.PARAM_FLOAT, lim.xy_vel_max_m_s),
-        Param("posCtlPid", "yVelMax", T.PARAM_FLOAT, lim.xy_vel_max_m_s),
-        Param("posCtlPid", "zVelMax", T.PARAM_FLOAT, lim.z_vel_max_m_s),
+        Param("posCtlPid", "xVelMax", T.PARAM_FLOAT, lim.xy_vel_max_m_s, on_write=limit("xy_vel_max_m_s")),
+        Param("posCtlPid", "zVelMax", T.PARAM_FLOAT, lim.z_vel_max_m_s, on_write=limit("z_vel_max_m_s")),
         Param("kalman", "resetEstimation", T.PARAM_UINT8, 0, on_write=reset),
         Param("locSrv", "extPosStdDev", T.PARAM_FLOAT, 0.01),
         Param("locSrv", "extQuatStdDev", T.PARAM_FLOAT, 4.5e-3),

@@ -76,6 +76,8 @@ class CrazyflieNode:
             on_group_mask=lambda g: setattr(self.high_level, "group_mask", g),
             on_stop=lambda: self.vehicle.emergency_stop(self.clock(), "stabilizer.stop"),
             on_reset_estimate=lambda: self.vehicle.reset_estimate(self.clock()))
+        self.params["hlCommander.vtoff"].on_write = lambda v: setattr(self.high_level, "takeoff_velocity_m_s", v)
+        self.params["hlCommander.vland"].on_write = lambda v: setattr(self.high_level, "land_velocity_m_s", v)
         self.log = LogBlocks(catalog.LOG_TOC, self._block_changed)
         self._block_timers: dict[int, Periodic] = {}
         self.link = UdpLink(self._datagram, cfg.faults, seed=cfg.seed * 1_000_003 + cfg.index, clock=clock)

@@ -4,7 +4,7 @@ The firmware plans takeoff, land and go_to as one 7th-order polynomial per axis
 (``piecewise_plan_7th_order_no_jerk``): from the current position, velocity and
 acceleration (jerk 0) to the target at rest (velocity, acceleration and jerk 0) in
 exactly the commanded duration. Here that polynomial is cut into constant-acceleration
-segments whose knots lie exactly on it (``hail.model.kinematics.Segment``), so the
+segments (``hail.model.kinematics.Segment``) whose knots lie on it, one per 50 ms, so the
 vehicle model, ground contact included, flies it unchanged; the last segment starts at
 ``t0 + duration`` exactly on the target, so a go_to of duration d arrives at d. The
 ``linear`` go_to flag is a straight line at constant speed.
@@ -80,12 +80,13 @@ class Polynomial:
         d = self.duration_s
         n = max(4, min(MAX_SEGMENTS, math.ceil(d / SEGMENT_S)))
         h = d / n
+        k = 2.0 / (h * h)
         segs = []
         p, v = self.state(0.0)
         for i in range(n):
             p1, v1 = self.state((i + 1) * h) if i < n - 1 else (self.target, _STILL)
-            # the acceleration that lands exactly on the next knot
-            k = 2.0 / (h * h)
+            # the acceleration that lands exactly on the next knot: the positions at the knots are
+            # the polynomial's; in between they stray from it by micrometres
             a = Vec3((p1.x - p.x - v.x * h) * k, (p1.y - p.y - v.y * h) * k, (p1.z - p.z - v.z * h) * k)
             segs.append(Segment(t0_s + i * h, p, v, a, t0_s + (i + 1) * h))
             p, v = p1, v1

@@ -120,13 +120,16 @@ class Vehicle:
             self.air_time_s += t_s - self._t_s
         self._t_s = t_s
         if f.touchdown_s is not None and t_s >= f.touchdown_s:
-            f.touch_down(f.touchdown_s)
+            touchdown_s = f.touchdown_s
+            if self.motors_on:
+                self.supervisor.motors_running(touchdown_s)
+            f.touch_down(touchdown_s)
             if self.hl_state == HL_LANDING:
                 self.hl_state = HL_IDLE
-                self._motors_off(t_s, None)
+                self._motors_off(touchdown_s, None)
         if self.hl_state == HL_LANDING and t_s >= self.hl_end_s and self.source != SRC_LOW:
             self.hl_state = HL_IDLE  # plan_current_goal: a finished landing stops the planner
-            self._motors_off(t_s, None)
+            self._motors_off(self.hl_end_s, None)
         if self.source == SRC_LOW and self.low_last_s is not None and self.motors_on:
             age = t_s - self.low_last_s
             if age > SHUTDOWN_S:
@@ -183,6 +186,8 @@ class Vehicle:
     def _motors_off(self, t_s: float, reason: str | None) -> None:
         if reason:
             self._on_event(reason)
+        if self.motors_on and self.flight.in_air:
+            self.supervisor.motors_running(t_s)
         self.motors_on = False
         f = self.flight
         if f.in_air:
