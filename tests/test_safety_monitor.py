@@ -309,6 +309,27 @@ def test_an_operator_command_takes_over(plugins, tmp_path):
     assert len(events_of(tmp_path, "safety_trip")) == 1  # back inside by the operator: no second trip
 
 
+@pytest.mark.parametrize("driver", ["sim-faulty", "mock"])
+def test_a_run_ending_during_a_recovery_leaves_no_task_and_ends_holding(plugins, tmp_path, driver):
+    # A recovery at 0.1 m/s over 4 m outlasts the run (it ends 15 s after the trip).
+    opts = {"overshoot_m": 8.0, "fault_commands": 1}
+    cfg = config(driver=driver, options=opts, safety={"recovery_speed_m_s": 0.1}, duration_s=30.0,
+                 log_dir=str(tmp_path), dwell_s=10.0)
+
+    async def main():
+        before = asyncio.all_tasks()
+        result = await hail.run_async(cfg)
+        return result, [t for t in asyncio.all_tasks() - before if not t.done()]
+
+    result, left = run_virtual(main())
+    assert result.stopped_by == "duration", result.error
+    assert left == []
+    assert events_of(tmp_path, "safety_recovery") and not events_of(tmp_path, "safety_recovered")
+    commands = read_log(tmp_path, "commands")
+    assert commands[-1]["path"] == "operator" and commands[-1]["command"] == "hold"  # the run's own stop
+    assert not [c for c in commands if c["path"] == "safety" and c["t"] > commands[-1]["t"]]
+
+
 # -- the same essentials on the mock driver -------------------------------------------------------
 
 def test_mock_overshoot_trips_and_recovers(plugins, tmp_path):
