@@ -336,3 +336,224 @@ def test_the_link_is_registered_with_cflib_for_the_uris_it_carries():
     driver = cflib.crtp.get_link_driver(uri)  # other URIs, and other cflib users: cflib's own driver
     assert type(driver).__name__ == "UdpDriver"
     driver.close()
+
+
+# == the real cflib against the emulator over 127.0.0.1 (slow: real time, emulator processes) ===============
+def _driver(uri: str, cache_dir, vehicle_id: str = "cf1", context: RunContext | None = None, **options):
+    context = context or RunContext(frame=Frame(ORIGIN))
+    return CrazyflieDriver(VehicleSpec(vehicle_id, "crazyflie", uri, options={"cache_dir": str(cache_dir), **options}),
+                           context)
+
+
+async def _fly_up(vehicle, altitude_m: float = 1.0):
+    await vehicle.arm()
+    await vehicle.takeoff(altitude_m)
+    await vehicle.wait_until(lambda s: s.in_air and abs(s.position.z - altitude_m) < 0.05, 15)
+
+
+async def _arrive(vehicle, target: Vec3, tolerance_m: float = 0.05, timeout_s: float = 20.0):
+    return await vehicle.wait_until(lambda s: s.position.dist(target) <= tolerance_m, timeout_s)
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+async def test_check_driver_passes_on_the_emulator(tmp_path):
+    from hail.testing import check_driver
+    from crazyflie_harness import Emulator
+    with Emulator() as emu:
+        silent_port = free_port_range(1)  # nothing listens there
+        context = RunContext(frame=Frame(ORIGIN))
+        driver = _driver(emu.uri(0), tmp_path, context=context)
+        report = await check_driver(driver, altitude_m=1.0, leg_m=2.0, speed_m_s=0.5,
+                                    unresponsive=lambda: _driver(f"udp://127.0.0.1:{silent_port}", tmp_path, "cf9",
+                                                                 context))
+        assert not report.not_applicable and "connect gives up within its timeout" in report.passed
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+@pytest.mark.parametrize("peer", ["nothing", "not a crazyflie"])
+async def test_a_connect_to_a_silent_port_fails_within_its_timeout_naming_the_uri(tmp_path, peer):
+    echo = DroppingPeer(drop=0) if peer == "not a crazyflie" else None  # echoes: no "Bitcraze Crazyflie"
+    port = echo.port if echo else free_port_range(1)
+    uri = f"udp://127.0.0.1:{port}"
+    driver = _driver(uri, tmp_path)
+    t0 = time.monotonic()
+    try:
+        with pytest.raises(LinkError) as err:
+            await driver.connect(1.0)
+        took_s = time.monotonic() - t0
+    finally:
+        await driver.close()
+        if echo:
+            echo.close()
+    assert uri in str(err.value)
+    if peer == "nothing":
+        assert "no answer" in str(err.value) and "1 s" in str(err.value)
+        assert took_s < 1.0 + 1.0  # the timeout plus closing cflib's threads
+    else:
+        assert "wrong protocol version" in str(err.value) and "not as a Crazyflie" in str(err.value)
+        assert took_s < 1.0  # refused as soon as the link answered wrongly
+    assert udp_port_free(port) or echo
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+async def test_connect_uses_the_toc_cache_the_second_time(tmp_path):
+    from crazyflie_harness import Emulator
+    with Emulator() as emu:
+        for attempt in ("cold", "warm"):
+            driver = _driver(emu.uri(0), tmp_path)
+            try:
+                await driver.connect(10)
+                sent = driver.bridge.link_stats().sent
+            finally:
+                await driver.close()
+            if attempt == "cold":
+                cold_sent = sent
+                assert list(tmp_path.glob("*.json")), "cflib wrote no TOC cache"
+        # warm: no TOC item is asked for, only the TOCs' CRCs (and the parameter values)
+        assert sent < cold_sent - 40, (cold_sent, sent)
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+async def test_goto_flies_at_the_commanded_speed(tmp_path):
+    from hail import Vehicle
+    from crazyflie_harness import Emulator
+    with Emulator() as emu:
+        vehicle = Vehicle(_driver(emu.uri(0), tmp_path))
+        try:
+            await vehicle.connect(10)
+            await _fly_up(vehicle)
+            samples = []
+            target, speed = Vec3(2.0, 1.0, 1.0), 0.4
+            start = vehicle.state.position
+            t0 = clock.now()
+            await vehicle.goto(target, speed)
+            while vehicle.state.position.dist(target) > 0.02:
+                samples.append(vehicle.state)
+                assert clock.now() - t0 < 20
+                await clock.sleep(0.05)
+            took_s = clock.now() - t0
+        finally:
+            await vehicle.close()
+    leg_m = start.dist(target)
+    mid = [s.speed_m_s for s in samples if 0.2 * leg_m < s.position.dist(start) < 0.8 * leg_m]
+    assert len(mid) >= 10
+    mid.sort()
+    assert mid[len(mid) // 2] == pytest.approx(speed, rel=0.05)  # the reported speed, mid-leg
+    assert took_s == pytest.approx(leg_m / speed, abs=0.3)  # a straight line at that speed, no faster
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+async def test_velocity_then_goto_hands_back_to_the_high_level_commander(tmp_path):
+    from hail import Vehicle
+    from crazyflie_harness import Emulator
+    with Emulator() as emu:
+        driver = _driver(emu.uri(0), tmp_path)
+        vehicle = Vehicle(driver)
+        try:
+            await vehicle.connect(10)
+            await _fly_up(vehicle)
+            await vehicle.set_velocity(Vec3(0.0, 0.5, 0.0))
+            await clock.sleep(1.5)
+            moving = vehicle.state
+            assert moving.velocity.y == pytest.approx(0.5, abs=0.05) and moving.position.y > 0.4
+            target = Vec3(1.0, 0.0, 1.2)
+            await vehicle.goto(target, 0.5)
+            await _arrive(vehicle, target)
+            assert driver.feed.supervisor.bit(8)  # "HL control is active": the high-level commander flies it
+            await clock.sleep(0.5)
+            assert vehicle.state.position.dist(target) <= 0.05  # and stays there: no setpoint stream left
+            await vehicle.land()
+            await vehicle.wait_until(lambda s: not s.in_air, 15)
+        finally:
+            await vehicle.close()
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+async def test_a_dropped_link_is_link_lost_within_the_link_timeout_plus_one_telemetry_period(tmp_path):
+    from hail import Vehicle
+    from crazyflie_harness import Emulator
+    link_timeout_s, rate_hz = 0.5, 20.0
+    with Emulator(["--drop-link-after", "3"]) as emu:
+        vehicle = Vehicle(_driver(emu.uri(0), tmp_path, link_timeout_s=link_timeout_s, telemetry_rate_hz=rate_hz))
+        try:
+            await vehicle.connect(5)
+            good = await vehicle.wait_until(lambda s: s.connected, 5)
+            last_good_s = good.time_s
+            samples = []
+            async for s in vehicle.states():
+                samples.append(s)
+                if s.connected:
+                    last_good_s = s.time_s
+                else:
+                    lost = s
+                    break
+            with pytest.raises(CommandRejected) as err:
+                await vehicle.goto(Vec3(1, 0, 1), 0.5)
+        finally:
+            await vehicle.close()
+    assert err.value.reason in (Reason.LINK_LOST, Reason.NOT_READY)
+    assert not lost.link_ok
+    # the first sample saying so came within link_timeout_s plus one telemetry period (and the watchdog's tick)
+    assert lost.time_s - last_good_s <= link_timeout_s + 1 / rate_hz + link_timeout_s / 4 + 0.05
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+async def test_a_flight_completes_under_ten_percent_loss_each_way(tmp_path):
+    from hail import Vehicle
+    from crazyflie_harness import Emulator
+    with Emulator(["--loss", "0.1", "--seed", "3"]) as emu:
+        driver = _driver(emu.uri(0), tmp_path)
+        vehicle = Vehicle(driver)
+        try:
+            await vehicle.connect(15)
+            resent = driver.bridge.link_stats().resent
+            await _fly_up(vehicle)
+            for target in (Vec3(1.0, 1.0, 1.0), Vec3(0.0, 1.0, 1.5)):
+                await vehicle.goto(target, 0.5)
+                await _arrive(vehicle, target)
+            await vehicle.set_velocity(Vec3(0.3, 0.0, 0.0))
+            await clock.sleep(1.0)
+            await vehicle.hold()
+            await vehicle.land()
+            await vehicle.wait_until(lambda s: not s.in_air and s.position.z < 0.05, 20)
+        finally:
+            await vehicle.close()
+    assert resent > 0  # the connect needed the resending link
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+async def test_the_emulated_mocap_feeds_extpos_and_the_vehicle_flies_on_it(tmp_path):
+    from hail import Vehicle
+    from crazyflie_harness import Emulator
+    mocap_port = free_port_range(1)
+    context = RunContext(frame=Frame(ORIGIN))
+    with Emulator(["--mocap-port", str(mocap_port), "--start", "0.5,0.5"], count=2) as emu:
+        drivers = [_driver(emu.uri(i), tmp_path, f"ferry{i + 1}", context,
+                           mocap={"system": "emulated", "port": mocap_port, "body": f"cf{i + 1}"})
+                   for i in range(2)]
+        vehicles = [Vehicle(d) for d in drivers]
+        try:
+            await asyncio.gather(*(v.connect(10) for v in vehicles))
+            # a mocap-only estimate starts at the origin: known once the external positions arrive
+            for v, start in zip(vehicles, (Vec3(0.5, 0.5, 0), Vec3(1.0, 0.0, 0))):
+                await v.wait_until(lambda s, start=start: s.position_known and s.position.dist(start) < 0.02, 5)
+            await _fly_up(vehicles[0])
+            target = Vec3(1.5, 1.5, 1.0)
+            await vehicles[0].goto(target, 0.5)
+            await _arrive(vehicles[0], target)
+            assert drivers[0]._extpos.sent > 100 and drivers[1]._extpos.sent > 100
+            source = context.resource(drivers[0].opts.mocap.key())
+            assert source.frames > 100
+        finally:
+            for v in vehicles:
+                await v.close()
+            await context.close_shared()
+    assert udp_port_free(mocap_port)

@@ -162,9 +162,9 @@ class CflibBridge:
         future.add_done_callback(_log_failure)
         return future
 
-    async def open(self, timeout_s: float) -> None:
+    async def open(self, timeout_s: float, connect_timeout_s: float | None = None) -> None:
         """Connect and wait for cflib's ``fully_connected`` (TOCs and parameter values in); ``LinkError``
-        naming the URI and the missing step after ``timeout_s``."""
+        naming the URI and the missing step after ``timeout_s`` (what is left of ``connect_timeout_s``)."""
         loop = asyncio.get_running_loop()
         self._loop = loop
         self._opened = loop.create_future()
@@ -182,7 +182,8 @@ class CflibBridge:
         try:
             await asyncio.wait_for(asyncio.shield(self._opened), max(0.0, deadline_s - loop.time()))
         except asyncio.TimeoutError:
-            raise connect_failure(self.uri.uri, timeout_s, self.stage, self.protocol_version) from None
+            raise connect_failure(self.uri.uri, connect_timeout_s or timeout_s, self.stage,
+                                  self.protocol_version) from None
 
     async def add_log_block(self, name: str, period_ms: int, variables: list[tuple[str, str]],
                             on_data: Callable[[str, int, dict], None],

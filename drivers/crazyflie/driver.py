@@ -111,7 +111,7 @@ class CrazyflieDriver(Driver):
         try:
             if self.opts.mocap is not None:
                 await asyncio.wait_for(self._start_mocap(), timeout_s)
-            await bridge.open(max(0.0, deadline_s - loop.time()))
+            await bridge.open(max(0.0, deadline_s - loop.time()), timeout_s)
             period = period_ms(self.opts.telemetry_rate_hz)
             for name, variables in ((POSE_BLOCK, POSE_VARIABLES), (STATUS_BLOCK, STATUS_VARIABLES)):
                 await bridge.add_log_block(name, period, variables, self.feed.on_block, self.feed.on_block_error)

@@ -162,6 +162,8 @@ class ResendingUdpLink(CRTPDriver):
         self._send(raw)
 
     def receive_packet(self, wait=0):
+        if self._stop.is_set():
+            return None  # closed: cflib's receiving thread must not wait here for its stop
         try:
             if wait == 0:
                 return self._in.get(False)
@@ -180,6 +182,7 @@ class ResendingUdpLink(CRTPDriver):
 
     def close(self):
         self._stop.set()
+        self._in.put(None)  # wakes cflib's receiving thread out of its one-second wait
         thread, self._thread = self._thread, None
         if thread is not None and thread is not threading.current_thread():
             thread.join(2 * RECV_SLICE_S + 1.0)
