@@ -3,49 +3,37 @@ overshoot, braking, a slow takeoff, arming refused for a while after boot."""
 
 from __future__ import annotations
 
-import math
 import random
 from dataclasses import replace
 
 from hail import Vec3, clock
 from hail.driver import VehicleSpec
 from hail.model import Refused
+from hail.model.estimate import EstimateError, EstimateSpec, Wander
 from hail.testing import MockDriver
 
 
-class GaussMarkov:
-    """Seeded estimate noise per axis: a correlated part (first-order Gauss-Markov, ``tau_s``) plus a white part."""
-
-    def __init__(self, seed: int, correlated_m: Vec3, white_m: Vec3, tau_s: float):
-        self.rng = random.Random(seed)
-        self.correlated_m, self.white_m, self.tau_s = correlated_m, white_m, tau_s
-        self.state = [self.rng.gauss(0.0, s) for s in correlated_m]
-        self.time_s: float | None = None
-        self.last = Vec3()
-
-    def at(self, t_s: float) -> Vec3:
-        if t_s == self.time_s:
-            return self.last
-        if self.time_s is not None:
-            rho = math.exp(-(t_s - self.time_s) / self.tau_s)
-            self.state = [rho * x + math.sqrt(1 - rho * rho) * self.rng.gauss(0.0, s)
-                          for x, s in zip(self.state, self.correlated_m)]
-        self.time_s = t_s
-        self.last = Vec3(*(x + self.rng.gauss(0.0, w) for x, w in zip(self.state, self.white_m)))
-        return self.last
+# PX4 SITL's estimate error as the emulator's realistic profile models it (hail.model.estimate): a
+# horizontal bias wandering on a 2 s time scale (p95 about 0.5 m), a slow vertical one (p95 0.2-0.35 m).
+SITL_ESTIMATE = EstimateSpec(horizontal=Wander(sigma_m=0.2, tau_s=2.0, rate_tau_s=0.5, noise_m=0.03),
+                             vertical=Wander(sigma_m=0.13, tau_s=30.0, rate_tau_s=5.0, noise_m=0.03),
+                             velocity_noise_m_s=0.02)
+# In the air a position controller chasing the wandering estimate makes the true velocity wander too
+# (SITL hovering: median speed about 0.14 m/s, p95 about 0.25 m/s).
+CHASE_NOISE_M_S = 0.1
 
 
 class NoisyGps(MockDriver):
-    """The mock at 20 Hz with a GPS-like position estimate: per axis 0.15 m correlated (tau 3 s) plus
-    0.12 m white horizontally (p95 about 0.5 m), 0.12 m plus 0.1 m vertically (p95 about 0.3 m), and
-    0.05 m/s of velocity noise. ``seed`` picks the noise."""
+    """The mock at 20 Hz reporting ``SITL_ESTIMATE``'s position error and a velocity that wanders by
+    ``CHASE_NOISE_M_S`` in the air. ``seed`` picks the draws."""
 
     seed = 0
 
     def __init__(self, *args, **kwargs):
         super().__init__(*args, **kwargs)
-        self._position_noise = GaussMarkov(self.seed, Vec3(0.15, 0.15, 0.12), Vec3(0.12, 0.12, 0.1), 3.0)
-        self._velocity_noise = GaussMarkov(self.seed + 1, Vec3(), Vec3(0.05, 0.05, 0.05), 1.0)
+        self._rng = random.Random(self.seed)
+        self._error = EstimateError(SITL_ESTIMATE, self._rng)
+        self._error_time_s: float | None = None
 
     @classmethod
     def create(cls, vehicle_id="gps", start=(0.0, 0.0, 0.0), seed: int = 0, **options):
@@ -55,8 +43,12 @@ class NoisyGps(MockDriver):
 
     def _snapshot(self):
         tel = super()._snapshot()
-        return replace(tel, position=tel.position + self._position_noise.at(tel.time_s),
-                       velocity=tel.velocity + self._velocity_noise.at(tel.time_s))
+        if self._error_time_s is not None and tel.time_s > self._error_time_s:
+            self._error.step(tel.time_s - self._error_time_s)
+        self._error_time_s = tel.time_s
+        chase = Vec3(*(self._rng.gauss(0.0, CHASE_NOISE_M_S) for _ in range(3))) if tel.in_air else Vec3()
+        return replace(tel, position=tel.position + self._error.position_error,
+                       velocity=tel.velocity + self._error.velocity_error + chase)
 
 
 class Px4Like(NoisyGps):

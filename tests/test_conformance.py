@@ -450,13 +450,14 @@ async def test_the_px4_like_mock_is_noisy_overshoots_brakes_and_refuses_to_arm_a
     await d.takeoff(2)
     await clock.sleep(8)
     errors_xy, errors_z = [], []
-    for _ in range(400):  # 20 s of samples
+    for _ in range(2400):  # 2 min of samples
         await clock.sleep(0.05)
         p, truth = d._snapshot().position, d._flight.position_at(clock.now())
         errors_xy.append((p - truth).norm_xy())
         errors_z.append(abs(p.z - truth.z))
     p95 = lambda xs: sorted(xs)[int(0.95 * len(xs))]  # noqa: E731
-    assert 0.3 < p95(errors_xy) < 0.7 and 0.15 < p95(errors_z) < 0.45  # PX4 SITL: about 0.5 m and 0.2-0.35 m
+    # PX4 SITL: about 0.5 m and 0.2-0.35 m (the vertical error wanders on 30 s: 2 min see only part of it)
+    assert 0.35 < p95(errors_xy) < 0.65 and 0.1 < p95(errors_z) < 0.45
     start = d._flight.position_at(clock.now())
     await d.goto(start + Vec3(4, 0, 0), 1.0)
     farthest = 0.0

@@ -11,6 +11,11 @@ reporting not in air; ``telemetry()`` ends at close; a command after close raise
 ``LinkError``; and, given a driver whose vehicle never answers, connect gives up
 with ``LinkError`` within its timeout. Works on virtual time (sim, mock) and in
 real time (emulators, hardware).
+
+Real vehicles are judged as they fly, not as an ideal model would: each motion check
+waits for the vehicle to settle first, positions are medians of windows of samples
+(``telemetry_window``), speeds are median reported velocities, and the tolerances'
+defaults allow for a GPS estimate, overshoot, braking and arming refused after boot.
 """
 
 from __future__ import annotations
