@@ -557,3 +557,81 @@ async def test_the_emulated_mocap_feeds_extpos_and_the_vehicle_flies_on_it(tmp_p
                 await v.close()
             await context.close_shared()
     assert udp_port_free(mocap_port)
+
+
+def _stigmergy_on_crazyflies(base_port: int, duration_s: float, cache_dir) -> dict:
+    """examples/stigmergy.yaml with nothing changed but the driver, the addresses and the run length."""
+    import yaml
+    data = yaml.safe_load((EXAMPLES / "stigmergy.yaml").read_text())
+    data["defaults"] = {"driver": "crazyflie", "options": {"cache_dir": str(cache_dir)}}
+    for i, v in enumerate(data["vehicles"]):
+        v["address"] = f"udp://127.0.0.1:{base_port + i}"
+        v.pop("start")  # the emulator starts each vehicle there instead
+    data["run"]["duration_s"] = duration_s
+    data["run"]["progress"] = False
+    return data
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+async def test_the_stigmergy_example_runs_unchanged_on_two_emulated_crazyflies(tmp_path):
+    import yaml
+    from hail import parse_config, run_async
+    from crazyflie_harness import Emulator
+    starts = [",".join(map(str, v["start"])) for v in yaml.safe_load((EXAMPLES / "stigmergy.yaml").read_text())["vehicles"]]
+    with Emulator(["--start", starts[0], "--start", starts[1]], count=2) as emu:
+        cfg = parse_config(_stigmergy_on_crazyflies(emu.base_port, 25.0, tmp_path))
+        result = await run_async(cfg, stop_on_signals=False)
+    assert result.stopped_by == "duration" and result.clock == "real", result.error
+    total = 0
+    for ferry in ("ferry1", "ferry2"):
+        assert result.vehicles[ferry]["accepted"] >= 2 and result.vehicles[ferry]["rejected"] == 0, result.vehicles
+        readings = result.recorder.series("pheromone", ferry)  # one per contact with a user: data exchanged
+        speeds = result.recorder.series("requested_speed_m_s", ferry)
+        assert readings and len(speeds) == len(readings) + 1, (ferry, readings, speeds)
+        total += len(readings)
+    assert result.algorithm["contacts"] == total
+
+
+@pytest.mark.slow
+def test_a_plain_cflib_script_flies_an_emulated_crazyflie(tmp_path):
+    """No project driver: cflib alone, as a user's script, through connect, a log block, takeoff, go_to, land."""
+    import cflib.crtp
+    from cflib.crazyflie import Crazyflie
+    from cflib.crazyflie.log import LogConfig
+    from cflib.crazyflie.syncCrazyflie import SyncCrazyflie
+    from crazyflie_harness import Emulator
+
+    if not cflib.crtp.CLASSES:
+        cflib.crtp.init_drivers()
+    samples: list[tuple[float, dict]] = []
+
+    def wait_for(predicate, timeout_s: float) -> float:
+        t0 = time.monotonic()
+        while not (samples and predicate(samples[-1][1])):
+            assert time.monotonic() - t0 < timeout_s, samples[-1:] or "no log data"
+            time.sleep(0.01)
+        return time.monotonic() - t0
+
+    with Emulator() as emu:
+        with SyncCrazyflie(emu.uri(0), cf=Crazyflie(rw_cache=str(tmp_path))) as scf:
+            cf = scf.cf
+            block = LogConfig("pose", period_in_ms=50)
+            for name in ("stateEstimate.x", "stateEstimate.y", "stateEstimate.z", "supervisor.info"):
+                block.add_variable(name)
+            block.data_received_cb.add_callback(lambda ts, data, conf: samples.append((time.monotonic(), data)))
+            cf.log.add_config(block)
+            block.start()
+            wait_for(lambda d: True, 5)
+            cf.supervisor.send_arming_request(True)
+            wait_for(lambda d: d["supervisor.info"] & (1 << IS_ARMED), 5)
+            cf.high_level_commander.takeoff(1.0, 2.0)
+            wait_for(lambda d: abs(d["stateEstimate.z"] - 1.0) < 0.02, 5)
+            cf.high_level_commander.go_to(1.0, 0.5, 1.0, 0.0, 2.0)
+            took_s = wait_for(lambda d: abs(d["stateEstimate.x"] - 1.0) < 0.01 and abs(d["stateEstimate.y"] - 0.5) < 0.01, 5)
+            assert took_s == pytest.approx(2.0, abs=0.25)  # a go_to of duration d arrives at d
+            cf.high_level_commander.land(0.0, 2.0)
+            wait_for(lambda d: d["stateEstimate.z"] < 0.02 and not d["supervisor.info"] & (1 << IS_FLYING), 8)
+            block.stop()
+    rates = [b[0] - a[0] for a, b in zip(samples, samples[1:])]
+    assert sorted(rates)[len(rates) // 2] == pytest.approx(0.05, abs=0.01)  # the block's 20 Hz
