@@ -150,9 +150,9 @@ def _watched(args, cfg, console):
         gui.announce()
         surfaces.append(gui)
     if args.foxglove:
-        from .foxglove_live import FoxgloveLive
+        from .foxglove_out import FoxgloveLive
 
-        fox = FoxgloveLive(the_run, port=args.foxglove_port)
+        fox = FoxgloveLive(the_run, port=args.foxglove_port, rate=rate)
         fox.announce()
         surfaces.append(fox)
     return the_run, Consoles(*surfaces), rate
