@@ -84,7 +84,10 @@ class KeptStigmergy(Stigmergy):
         KeptStigmergy.instances.append(self)
 
 
-registry.register(registry.ALGORITHMS, "test-bookkeeping-stigmergy", KeptStigmergy)
+@pytest.fixture(autouse=True, scope="module")
+def _kept_stigmergy_registered():
+    # registered for this module's tests only (conftest restores the registry after the module)
+    registry.register(registry.ALGORITHMS, "test-bookkeeping-stigmergy", KeptStigmergy)
 
 RUNS = [(1, 1, "ideal"), (1, 2, "ideal"), (2, 3, "ideal"), (2, 4, "ideal"), (2, 5, "emulation")]
 
