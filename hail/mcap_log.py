@@ -47,7 +47,8 @@ class McapLog:
         if self._closed or self.error is not None or (kind == "state" and not self.log_states):
             return
         try:
-            self.channels.write(kind, record, clock.now())
+            now_s = record.get("t") if kind != "state" else None
+            self.channels.write(kind, record, clock.now() if now_s is None and kind != "state" else now_s)
         except Exception as exc:  # never into the run
             self._fail(exc)
 

@@ -127,13 +127,19 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
     def __init__(self, deadlock_grace_s: float = 0.25, livelock_after_s: float | None = None,
                  rate: float | None = None):
         self._virtual_now_s = 0.0
-        self.pacer = _Pacer(rate) if rate is not None else None  # None: as fast as the callbacks run
+        self.pacer: _Pacer | None = None  # None: as fast as the callbacks run
         self.livelock_after_s = LIVELOCK_AFTER_S if livelock_after_s is None else livelock_after_s
         self._progress_wall_s = time.monotonic()  # last clock advance (or wait for real events)
         self._step_wall_s = self._progress_wall_s  # start of the current loop iteration
         self._loop_thread_id: int | None = None
         super().__init__(selector=_VirtualSelector(self, deadlock_grace_s))
         self.virtual = True
+        if rate is not None:
+            try:
+                self.pacer = _Pacer(rate)
+            except ValueError:
+                self.close()
+                raise
 
     # -- livelock -----------------------------------------------------------------------
 
