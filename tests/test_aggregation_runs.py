@@ -173,3 +173,39 @@ def test_configurations_that_could_not_fly_are_refused(mutate, fragment):
     mutate(data)
     with pytest.raises(hail.ConfigError, match=fragment):
         hail.parse_config(data)
+
+
+def test_a_vehicle_whose_gate_closes_holds_and_its_tracker_stays_in_step(monkeypatch):
+    """The operator takes uav2's Autonomy Mode off for 4 s in the middle of the run: uav2 holds, goes on
+    observing, and resumes; every tracker still agrees, and the run does its five rendezvous."""
+    from hail import clock
+    from operator_script import Operator
+
+    off_s, on_s = 6.0, 10.0
+    seen = {}
+
+    async def script(swarm):
+        v = next(v for v in swarm if v.id == "uav2")
+        await clock.sleep_until(off_s)
+        v.set_autonomy(False)
+        await clock.sleep(1.0)
+        seen["speed"] = v.state.velocity.norm()
+        await clock.sleep_until(on_s)
+        v.set_autonomy(True)
+
+    monkeypatch.setenv(RUN_SECRET_ENV, run_secret(b"tests", 1))
+    cfg = hail.parse_config(scenario_config(size_m=(2.5, 1.5), altitude_m=1.5, seed=1))
+    run = hail.build_run(cfg)
+    result = hail.run(run, stop_on_signals=False, console=Operator(script))
+    assert result.stopped_by == "algorithm", result.error
+    summary = result.algorithm
+    assert summary["pauses"] == {"uav2": 1} and "stopped" not in summary
+    (paused, resumed), = next(n for n in run.algorithm.nodes if n.agent.id == "uav2").pauses
+    assert off_s <= paused < off_s + 0.2 and on_s <= resumed < on_s + 0.2
+    assert seen["speed"] == 0.0  # held while the gate was closed
+    assert summary["trackers_agree"] and len(summary["cycles"]) == 5
+    assert summary["min_separation_m"] >= summary["safety_distance_m"]
+    assert summary["messages"]["coordination"] == 0
+    (during,) = [r for r in summary["cycles"] if r["start_s"] <= off_s <= r["end_s"]]
+    assert "uav2" in {f"uav{during['edge'] + 1}", f"uav{(during['edge'] + 1) % 4 + 1}"}  # its pair's cycle
+    assert during["rendezvous_s"] > on_s - off_s  # it waited for uav2

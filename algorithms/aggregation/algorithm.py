@@ -51,7 +51,6 @@ class AggregationParams(BaseModel):
     wait_max_s: float = Field(default=1.0, ge=0, le=MAX_WAIT_S)
     rendezvous: int | None = Field(default=None, ge=1, le=100_000)  # cycles, then hold (None: until the run ends)
     packet_period_s: float = Field(default=0.1, ge=1e-3, le=3600)  # every user generates a packet this often
-    gate_retry_s: float = Field(default=1.0, gt=0, le=MAX_WAIT_S)
 
     @model_validator(mode="after")
     def _consistent(self):

@@ -17,7 +17,7 @@ import math
 
 from hail import CommandRejected, HailError, LinkError, clock
 
-from ..autonomy import gate_closed, wait_for_autonomy
+from ..autonomy import gate_closed
 from ..stigmergy.datastore import DeliveryLog, Store, generated_by
 from . import field
 from .schedule import meeting_point
@@ -125,9 +125,8 @@ class SwarmNode:
                                  p.attraction_gain, p.repulsion_gain)
         return field.limit(v, p.max_speed_m_s, p.max_vertical_speed_m_s)
 
-    async def tick(self, t_s: float) -> None:
-        positions = [tuple(a.state.position) for a in self.agents]
-        self.tracker.observe(t_s, positions)
+    async def act(self, positions) -> None:
+        """This tick's exchange (if due) and velocity command."""
         cycle = self.tracker.current
         if (cycle is not None and cycle.met_s is not None and self.index in cycle.pair
                 and cycle.index not in self.exchanged):
@@ -152,20 +151,36 @@ class SwarmNode:
             self.recorder.record("aggregation_stopped", str(exc), self.agent.id)
 
     async def _fly(self) -> None:
+        """Observe at every tick, Autonomy Mode or not (the tracker must see what every other vehicle's
+        sees, or it would fall out of step); command only while Autonomy Mode is on. A closed gate holds
+        the vehicle; its program carries on observing and resumes commanding when the gate opens."""
         await self.agent.wait_autonomous()
         period_s = 1.0 / self.p.control_rate_hz
         k = math.ceil(clock.now() / period_s - 1e-9)
         while not self.tracker.done:
             await clock.sleep_until(k * period_s)
             t = k * period_s
-            k += 1
+            k = max(k + 1, math.ceil(clock.now() / period_s - 1e-9))  # a slow tick skips, never bunches
+            positions = [tuple(a.state.position) for a in self.agents]
+            self.tracker.observe(t, positions)
+            if not self.agent.autonomous:
+                self._pause(t)
+                continue
             try:
-                await self.tick(t)
+                await self.act(positions)
             except HailError as exc:
                 if not gate_closed(exc):
                     raise
-                self.pauses.append((clock.now(), None))
-                await wait_for_autonomy(self.agent, self.p.gate_retry_s)
-                self.pauses[-1] = (self.pauses[-1][0], clock.now())
-                k = math.ceil(clock.now() / period_s - 1e-9)
-        await self.agent.hold()
+                self._pause(t)
+                continue
+            if self.pauses and self.pauses[-1][1] is None:
+                self.pauses[-1] = (self.pauses[-1][0], t)
+        try:
+            await self.agent.hold()  # the cycles wanted are done: stay at the vertex
+        except HailError as exc:
+            if not gate_closed(exc):
+                raise
+
+    def _pause(self, t_s: float) -> None:
+        if not self.pauses or self.pauses[-1][1] is not None:
+            self.pauses.append((t_s, None))
