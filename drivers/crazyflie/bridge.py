@@ -94,6 +94,7 @@ class CflibBridge:
             self._opened.set_exception(error)
 
     def _succeed(self) -> None:
+        self.stage = "done"
         if self._opened is not None and not self._opened.done():
             self._opened.set_result(None)
 
@@ -211,6 +212,9 @@ class CflibBridge:
         if self._open:
             self._open = False
             try:
+                if self.cf.link is not None and self.stage == "done":
+                    # the firmware streams its log blocks until told otherwise, into the next connect
+                    await self.call(self.cf.log.reset, what="log reset", timeout_s=CLOSE_TIMEOUT_S)
                 await self.call(self.cf.close_link, what="close link", timeout_s=CLOSE_TIMEOUT_S)
             except LinkError as exc:
                 log.warning("%s", exc)
