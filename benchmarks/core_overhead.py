@@ -88,11 +88,11 @@ async def time_loop(fn, args_list) -> float:
     """
     gc.collect()
     sleep = asyncio.sleep
-    t0 = time.perf_counter()
+    t0 = time.process_time()  # CPU time: the machine is shared
     for args in args_list:
         await fn(*args)
         await sleep(0)
-    return (time.perf_counter() - t0) / len(args_list)
+    return (time.process_time() - t0) / len(args_list)
 
 
 def print_row(label: str, path_s: float, direct_s: float) -> None:
@@ -108,10 +108,10 @@ def table_head(path_name: str) -> None:
 
 def time_sync(fn, args_list) -> float:
     gc.collect()
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     for args in args_list:
         fn(*args)
-    return (time.perf_counter() - t0) / len(args_list)
+    return (time.process_time() - t0) / len(args_list)
 
 
 async def main(quick: bool) -> None:
@@ -190,5 +190,6 @@ if __name__ == "__main__":
     args = parse_args(__doc__.splitlines()[0])
     print_header("HAIL core overhead: mobility agent vs MockDriver, virtual-time loop")
     wall0 = time.perf_counter()
-    hail.run_virtual(main(args.quick))
+    # The timed loops never advance the clock: on a loaded machine they can outlast the livelock watchdog.
+    hail.run_virtual(main(args.quick), livelock_after_s=3600.0)
     print(f"total wall time {time.perf_counter() - wall0:.1f} s")
