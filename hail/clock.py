@@ -13,9 +13,13 @@ from __future__ import annotations
 
 import asyncio
 import math
+import threading
 
 from .commands import as_number, as_timeout
 from .errors import CommandRejected, Reason, WaitTimeout
+from .vloop import running_loops
+
+_thread_id = threading.get_ident
 
 _EPOCH_ATTR = "_hail_epoch_s"  # kept on the loop object itself: read on every now()
 
@@ -28,6 +32,9 @@ def set_epoch(loop: asyncio.AbstractEventLoop | None = None) -> None:
 
 def now() -> float:
     """Seconds since the run's epoch, on the running loop's clock."""
+    loop = running_loops.get(_thread_id())
+    if loop is not None:  # a virtual loop runs in this thread: read it directly (same value as below)
+        return loop._virtual_now_s - loop._hail_epoch_s
     loop = asyncio.get_running_loop()
     return loop.time() - getattr(loop, _EPOCH_ATTR, 0.0)
 

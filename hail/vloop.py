@@ -32,6 +32,9 @@ import time
 
 from .errors import DeadlockError, LivelockError
 
+# The virtual loop running in each thread, by thread id: ``hail.clock.now()`` reads it without
+# ``asyncio.get_running_loop()`` (on 3.11 a getpid system call; a run reads the clock ~30 times a leg).
+running_loops: dict[int, "VirtualTimeLoop"] = {}
 
 _POLL_EVERY = 64  # busy iterations between real polls of the file descriptors
 LIVELOCK_AFTER_S = 20.0  # wall seconds without the virtual clock advancing: far beyond any sane callback burst
@@ -124,6 +127,8 @@ class _VirtualSelector(selectors.BaseSelector):
 class VirtualTimeLoop(asyncio.SelectorEventLoop):
     """``asyncio.SelectorEventLoop`` whose ``time()`` is virtual and starts at 0."""
 
+    _hail_epoch_s = 0.0  # hail.clock's epoch (set_epoch overrides it per loop)
+
     def __init__(self, deadlock_grace_s: float = 0.25, livelock_after_s: float | None = None,
                  rate: float | None = None):
         self._virtual_now_s = 0.0
@@ -157,14 +162,20 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         super()._run_once()
 
     def run_forever(self):
-        self._loop_thread_id = threading.get_ident()
+        self._loop_thread_id = thread_id = threading.get_ident()
         self._progress_wall_s = self._step_wall_s = time.monotonic()
         done = threading.Event()
         watchdog = threading.Thread(target=self._watch, args=(done,), name="hail-vloop-watchdog", daemon=True)
         watchdog.start()
+        outer = running_loops.get(thread_id)
+        running_loops[thread_id] = self
         try:
             super().run_forever()
         finally:
+            if outer is None:
+                running_loops.pop(thread_id, None)
+            else:
+                running_loops[thread_id] = outer
             done.set()
             watchdog.join()
 
