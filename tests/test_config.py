@@ -190,7 +190,7 @@ def test_unknown_algorithm_lists_the_known_ones(base):
     err = error_of(base)
     assert isinstance(err, PluginNotFound)
     assert err.path == "algorithm.name"
-    assert "unknown algorithm 'patrl'" in str(err) and "one of: patrol" in str(err)
+    assert "unknown algorithm 'patrl'" in str(err) and "one of: aggregation, patrol" in str(err)
 
 
 def test_plugins_are_not_resolved_when_not_asked(base):
