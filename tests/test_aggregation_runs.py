@@ -209,3 +209,9 @@ def test_a_vehicle_whose_gate_closes_holds_and_its_tracker_stays_in_step(monkeyp
     (during,) = [r for r in summary["cycles"] if r["start_s"] <= off_s <= r["end_s"]]
     assert "uav2" in {f"uav{during['edge'] + 1}", f"uav{(during['edge'] + 1) % 4 + 1}"}  # its pair's cycle
     assert during["rendezvous_s"] > on_s - off_s  # it waited for uav2
+
+
+def test_an_edge_beyond_the_attractions_reach_is_refused(monkeypatch):
+    cfg = scenario_config(size_m=(100.0, 3.0), altitude_m=1.5, seed=1)
+    with pytest.raises(hail.ConfigError, match="attraction's reach"):
+        hail.parse_config(cfg)

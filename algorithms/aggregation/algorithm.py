@@ -86,6 +86,12 @@ class AggregationParams(BaseModel):
             raise ValueError(f"the ground_nodes, in order, must form a simple polygon: it {problem}")
         vertices = vertices_of(users, self.altitude_m)
         shortest = min(math.dist(vertices[i], vertices[(i + 1) % len(vertices)]) for i in range(len(vertices)))
+        longest = max(math.dist(vertices[i], vertices[(i + 1) % len(vertices)]) for i in range(len(vertices)))
+        far = field.far_cutoff_m(self.kappa_per_m2, self.epsilon)
+        if not longest < far:
+            raise ValueError(f"the longest edge ({longest:g} m) must be shorter than the attraction's reach "
+                             f"({far:.3g} m, from kappa and epsilon): a meeting point at the far vertex would not "
+                             "attract")
         if not 2 * self.exchange_range_m < shortest:
             raise ValueError(f"exchange_range_m ({self.exchange_range_m:g}) must be below half the shortest edge "
                              f"({shortest:g} m): a pair would count as met at its vertices")

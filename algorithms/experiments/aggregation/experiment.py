@@ -11,9 +11,10 @@ through the stigmergy experiment's pool (``--workers``). Bad options exit 2, a f
 from __future__ import annotations
 
 import argparse
-import hashlib
 import os
 import sys
+
+import hail
 
 from hail_algorithms.aggregation import AggregationParams
 from hail_algorithms.aggregation.secret import DEFAULT_ENV, SecretUnavailable, load_secret
@@ -25,7 +26,7 @@ from .presets import PRESET_NAMES, paper_constants, preset as get_preset
 from .scenarios import CYCLES_PER_RUN, run_config, run_secret, scenario_config
 
 PROG = "hail experiment aggregation"
-LIMITS = {"runs": 100_000, "workers": 1024, "side": 100.0, "altitude": 50.0}
+LIMITS = {"runs": 100_000, "workers": 1024, "side": 50.0, "altitude": 50.0}
 PUBLIC_BASE = b"hail experiment aggregation: public base secret (simulation only)"
 
 
@@ -108,8 +109,6 @@ def main(argv: list[str] | None = None) -> int:
     try:
         rects = rectangles(args)
         for size, _ in rects:  # refuse a rectangle the algorithm could not fly before any run
-            import hail
-
             hail.parse_config(scenario_config(size_m=size, altitude_m=args.altitude, seed=args.seed))
     except (ValueError, hail.ConfigError) as exc:
         return _fail(str(exc), 2)
