@@ -244,3 +244,27 @@ def test_off_loopback_every_request_needs_the_token():
     assert seen["bare"] == 403 and seen["wrong"] == 403 and seen["right"] == 200
     assert seen["ws_without_token"] != "open"
     assert f"?token={token}" in out and left == []
+
+
+@pytest.mark.slow
+def test_a_page_that_never_reads_neither_slows_nor_outlives_the_run():
+    stuck = []
+
+    def script(ws):  # the ordinary page, plus one that opens its connection and then never reads a byte
+        hello = _until(ws, lambda m: m["type"] == "hello")
+        host = ws.request.headers["Host"]
+        name, port = host.rsplit(":", 1)
+        s = socket.create_connection((name, int(port)), timeout=10)
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)
+        s.sendall((f"GET /ws HTTP/1.1\r\nHost: {host}\r\nUpgrade: websocket\r\nConnection: Upgrade\r\n"
+                   f"Sec-WebSocket-Key: dGhlIHNhbXBsZSBub25jZQ==\r\nSec-WebSocket-Version: 13\r\n"
+                   f"Origin: http://{host}\r\n\r\n").encode())
+        stuck.append(s)
+        ended = _until(ws, lambda m: m.get("ended"))
+        return hello, ended
+
+    result, client, left, out, gui = _gui_run("127.0.0.1", 30.0, script)
+    for s in stuck:
+        s.close()
+    assert client.error is None, client.error
+    assert stuck and result.stopped_by == "duration" and left == []

@@ -38,6 +38,7 @@ except ImportError as exc:  # pragma: no cover - the extra is missing
 SEND_PERIOD_S = 0.1  # wall seconds between batches to one page: states at up to 10 Hz per vehicle
 PORT_TRIES = 20  # a taken port falls back to one of the next ones
 MAX_MESSAGE_CHARS = 4096  # a command from the page is a few words
+SHUTDOWN_GRACE_S = 2.0  # at the end of the run, how long the pages' connections have to close
 
 
 class Source(Protocol):
@@ -113,7 +114,8 @@ class GuiServer:
 
     def start(self) -> None:
         config = uvicorn.Config(self.app(), lifespan="off", log_level="warning", ws="websockets-sansio",
-                                access_log=False, ws_max_size=MAX_MESSAGE_CHARS * 4)
+                                access_log=False, ws_max_size=MAX_MESSAGE_CHARS * 4,
+                                timeout_graceful_shutdown=SHUTDOWN_GRACE_S)
         self._server = _Server(config)
         self._task = asyncio.get_running_loop().create_task(self._server.serve(sockets=[self.sock]),
                                                             name="hail-gui-server")
@@ -129,13 +131,14 @@ class GuiServer:
             if stop is not None:
                 await stop()
         if self._server is not None:
-            self._server.should_exit = True
-            self._server.force_exit = True  # no waiting on open live connections
+            self._server.should_exit = True  # the pages are told (close 1012); a page that never answers is cut
         if self._task is not None:
             try:
                 await self._task
             finally:
                 self._task = None
+                if self._server is not None:  # what uvicorn cancelled at its shutdown timeout, awaited here
+                    await asyncio.gather(*self._server.server_state.tasks, return_exceptions=True)
         self.sock.close()
 
     # -- the app --------------------------------------------------------------------------
