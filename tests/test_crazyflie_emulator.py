@@ -8,6 +8,7 @@ Every cflib connection points its TOC cache at the test's tmp_path.
 
 from __future__ import annotations
 
+import asyncio
 import errno
 import json
 import math
@@ -563,3 +564,102 @@ def test_mocap_streams_true_poses_and_extpos_steers_the_estimate(tmp_path):
                 client.close()
     finally:
         sock.close()
+
+
+# -- one node and its link in-process (fast: real loopback sockets, no waiting on flight) --------------------------
+class _Client(asyncio.DatagramProtocol):
+    def __init__(self):
+        self.got: asyncio.Queue = asyncio.Queue()
+
+    def datagram_received(self, data, addr):
+        self.got.put_nowait(data)
+
+
+async def _node_and_client(**cfg):
+    from hail_drivers.crazyflie.emulator.node import CrazyflieNode, NodeConfig
+    loop = asyncio.get_running_loop()
+    t0 = loop.time()
+    port = free_port_range(1)
+    node = CrazyflieNode(NodeConfig(index=2, port=port, start=Vec3(1.0, 0.0, 0.0), **cfg), lambda: loop.time() - t0)
+    await node.start()
+    transport, client = await loop.create_datagram_endpoint(_Client, remote_addr=("127.0.0.1", port))
+    return node, transport, client
+
+
+async def _ask(transport, client, port: int, channel: int, data: bytes) -> tuple[int, int, bytes]:
+    transport.sendto(crtp.Packet(port, channel, data).encode())
+    pk = crtp.decode(await asyncio.wait_for(client.got.get(), 2.0))
+    return pk.port, pk.channel, pk.data
+
+
+@pytest.mark.realtime
+async def test_the_node_answers_each_port_as_cflib_expects():
+    node, transport, client = await _node_and_client()
+    try:
+        port, ch, data = await _ask(transport, client, crtp.LINKCTRL, 1, b"\x00")
+        assert (port, ch) == (crtp.LINKCTRL, 1) and data[:18] == b"Bitcraze Crazyflie"
+        assert await _ask(transport, client, crtp.LINKCTRL, 0, b"ping") == (crtp.LINKCTRL, 0, b"ping")
+        assert await _ask(transport, client, crtp.PLATFORM, 1, b"\x00") == (crtp.PLATFORM, 1, b"\x00\x0c")
+        assert (await _ask(transport, client, crtp.MEM, 0, b"\x01"))[2] == b"\x01\x00"
+        port, ch, data = await _ask(transport, client, crtp.SUPERVISOR, 0, b"\x0c")
+        assert data[0] == 0x8C and struct.unpack("<H", data[1:])[0] & S.CAN_BE_ARMED
+        assert (await _ask(transport, client, crtp.SUPERVISOR, 1, b"\x01\x01"))[2] == b"\x81\x01\x01"
+        takeoff = struct.pack("<BBff?f", commander.HL_TAKEOFF_2, 0, 1.0, 0.0, True, 1.0)
+        assert (await _ask(transport, client, crtp.SETPOINT_HL, 0, takeoff))[2] == takeoff[:3] + b"\x00"
+        assert node.vehicle.hl_state == "flying" and node.vehicle.flight.in_air
+        ident = node.params.toc.index("cpu.id2")
+        assert (await _ask(transport, client, crtp.PARAM, 1, struct.pack("<H", ident)))[2] == \
+            struct.pack("<HBL", ident, 0, 3)
+        transport.sendto(b"\xff")
+        assert await asyncio.wait_for(client.got.get(), 2.0) == b"\xff"  # cflib's scan probe
+        x = catalog.LOG_TOC.index("stateEstimate.x")
+        create = bytes((log_blocks.CMD_CREATE_V2, 5)) + struct.pack("<BH", T.LOG_FLOAT, x)
+        assert (await _ask(transport, client, crtp.LOGGING, 1, create))[2] == bytes((6, 5, 0))
+        assert (await _ask(transport, client, crtp.LOGGING, 1, bytes((log_blocks.CMD_START, 5, 1))))[2] == \
+            bytes((3, 5, 0))
+        port, ch, data = crtp.decode(await asyncio.wait_for(client.got.get(), 2.0))
+        assert (port, ch, data[0], len(data)) == (crtp.LOGGING, 2, 5, 8)
+        assert struct.unpack("<f", data[4:])[0] == pytest.approx(1.0)
+        node.log.answer(bytes((log_blocks.CMD_DELETE, 5)))
+        assert not node._block_timers
+    finally:
+        transport.close()
+        node.close()
+    assert node.link.closed
+
+
+@pytest.mark.realtime
+async def test_link_faults_drop_a_seeded_fraction_delay_and_fall_silent():
+    from hail_drivers.crazyflie.emulator.link import Faults, UdpLink
+    loop = asyncio.get_running_loop()
+
+    async def delivered(faults, clock=lambda: 0.0, n=400, before=lambda i: None):
+        got = []
+        link = UdpLink(lambda d: got.append((int.from_bytes(d, "little"), loop.time())), faults, seed=11, clock=clock)
+        port = free_port_range(1)
+        await link.open(port)
+        transport, _ = await loop.create_datagram_endpoint(asyncio.DatagramProtocol, remote_addr=("127.0.0.1", port))
+        sent_at = {}
+        try:
+            for i in range(n):
+                before(i)
+                sent_at[i] = loop.time()
+                transport.sendto(i.to_bytes(2, "little"))
+                if i % 50 == 49:
+                    await asyncio.sleep(0.01)  # each batch delivered before the next
+            await asyncio.sleep(faults.latency_s + 0.1)
+        finally:
+            transport.close()
+            link.close()
+        return got, sent_at, link.stats
+
+    got, _, stats = await delivered(Faults(loss=0.3))
+    assert 0.7 * 400 - 40 <= len(got) <= 0.7 * 400 + 40 and stats.dropped_in == 400 - len(got)
+    again, _, _ = await delivered(Faults(loss=0.3))
+    assert [i for i, _ in again] == [i for i, _ in got]  # the same seed drops the same datagrams
+    got, sent_at, _ = await delivered(Faults(latency_s=0.05), n=20)
+    assert len(got) == 20 and all(t - sent_at[i] >= 0.049 for i, t in got)
+    now = [0.0]
+    got, _, stats = await delivered(Faults(drop_after_s=1.0), clock=lambda: now[0], n=200,
+                                    before=lambda i: now.__setitem__(0, 0.5 if i < 100 else 1.5))
+    assert [i for i, _ in got] == list(range(100)) and stats.dropped_in == 100  # silent from 1 s of link time on
