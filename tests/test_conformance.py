@@ -259,6 +259,13 @@ class NeverArms(MockDriver):
         raise Refused("Preflight Fail: heading estimate not stable")
 
 
+class HoldHangs(MockDriver):
+    """A hold that never returns (a setpoint stream that does not stop)."""
+
+    async def hold(self):
+        await asyncio.Event().wait()
+
+
 class TakeoffStopsShort(MockDriver):
     """Stops climbing at half the commanded altitude (as PX4 did when given an altitude below home
     and took off to its default)."""
@@ -327,6 +334,7 @@ BROKEN = [
     (HangsOnConnect, CONNECT_TIMEOUT, "connect(2) still waiting after 4 s"),
     (ConnectsToNobody, CONNECT_TIMEOUT, "connect() returned, yet no vehicle answers"),
     (NeverArms, "arms", "still refused after"),
+    (HoldHangs, "hold stops it", "hold still waiting after 30 s"),
     (TakeoffStopsShort, "takes off to altitude", "takeoff stopped at z=1.00 m, the target altitude is 2.00 m"),
     (HoldDriftsAfterSettling, "hold stops it", "drifted"),
 ]
@@ -511,6 +519,7 @@ NOISY_BROKEN = [
     (FliesThroughTheGround, "a downward velocity command ends on the ground", "flew into the ground"),
     (StaysInAirOnTheGround, "a downward velocity command ends on the ground", "still in the air"),
     (NeverArms, "arms", "still refused after"),
+    (HoldHangs, "hold stops it", "hold still waiting after 30 s"),
 ]
 
 
@@ -537,6 +546,17 @@ async def test_arming_refused_for_a_while_is_retried_within_the_bound():
     assert "still refused after" in dict(report.failed)["arms"]  # 5 s of refusals, 2 s allowed
     report = await check_driver(Px4Like.create(seed=0), raise_on_failure=False, arm_timeout_s=10.0)
     assert "arms" in report.passed
+
+
+async def test_a_command_that_hangs_fails_its_check_and_the_suite_goes_on():
+    report = await check_driver(HoldHangs.create("bad"), unresponsive=silent_mock, raise_on_failure=False)
+    failed = dict(report.failed)
+    assert failed["hold stops it"] == "hold still waiting after 30 s"
+    # the vehicle flies on (not held), so arming in the air sees it move; hold after close hangs too
+    assert set(failed) == {"hold stops it", "arming in the air is accepted and changes nothing",
+                           "a command after close raises LinkError"}
+    assert failed["a command after close raises LinkError"] == "hold after close() still waiting after 30 s"
+    assert {"lands and reports on ground", "telemetry ends at close", "closes (twice)"} <= set(report.passed)
 
 
 async def test_settling_that_never_comes_fails_with_the_figures():

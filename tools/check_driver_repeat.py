@@ -23,7 +23,8 @@ import time
 from pathlib import Path
 
 TESTS = Path(__file__).resolve().parents[1] / "tests"
-RUN_TIMEOUT_S = 600.0  # a backstop: check_driver bounds every step itself
+RUN_TIMEOUT_S = 300.0  # a backstop: check_driver bounds every step itself (a run takes about a minute)
+CLOSE_TIMEOUT_S = 30.0
 
 # short names for the one-line durations
 SHORT = {
@@ -61,7 +62,7 @@ async def _check(base_port: int, step_timeout_s: float):
                          raise_on_failure=False, step_timeout_s=step_timeout_s),
             RUN_TIMEOUT_S)
     finally:
-        await driver.close()
+        await asyncio.wait_for(driver.close(), CLOSE_TIMEOUT_S)  # closed already, unless the backstop fired
         await context.close_shared()
         await silent_context.close_shared()
 
@@ -111,14 +112,21 @@ def main(argv: list[str] | None = None) -> int:
             emu, base = shared or _emulator(args.profile, seed, args.emulator_arg)
             t0_s = time.monotonic()
             note = ""
+            report = None
             try:
                 report = asyncio.run(_check(base, args.step_timeout))
+            except Exception as exc:  # the run itself broke (the backstop, a crash): a failed run
+                note = f"  (run did not finish: {type(exc).__name__}: {exc})"
             finally:
                 if shared is None:
                     code = emu.stop()
                     if code != 0:
-                        note = f"  (emulator exited {code})"
+                        note += f"  (emulator exited {code})"
             wall_s = time.monotonic() - t0_s
+            if report is None:
+                print(f"run {i + 1:>2}/{args.runs} seed {seed:<3} FAIL in {wall_s:5.1f} s{note}", flush=True)
+                results.append((False, ["run did not finish"], wall_s))
+                continue
             print(_line(i, args.runs, seed, report, wall_s, note), flush=True)
             if args.verbose:
                 for name, figures in report.measured.items():

@@ -28,7 +28,7 @@ from typing import Callable
 
 from .. import clock
 from ..driver import CAPABILITIES, Driver
-from ..errors import CommandRejected, HailError, LinkError, Reason
+from ..errors import CommandRejected, HailError, LinkError, Reason, WaitTimeout
 from ..types import Telemetry, Vec3
 from ..vehicle import Vehicle
 from .telemetry_window import NotSettled, Window, describe, settle, watch
@@ -147,6 +147,13 @@ async def check_driver(
     def measured(name: str, text: str) -> None:
         report.measured[name] = text
 
+    async def bounded(what: str, awaitable):
+        """A driver call that hangs fails the check instead of holding up the suite."""
+        try:
+            return await clock.wait_for(awaitable, step_timeout_s)
+        except WaitTimeout:
+            raise _Failed(f"{what} still waiting after {step_timeout_s:g} s") from None
+
     async def step(name: str, fn) -> bool:
         t0_s = clock.now()
         try:
@@ -200,7 +207,7 @@ async def check_driver(
         while True:
             attempts += 1
             try:
-                await vehicle.arm()
+                await bounded("arm", vehicle.arm())
                 break
             except CommandRejected as exc:
                 # PX4 refuses for a while after boot ("Preflight Fail: heading estimate not stable")
@@ -219,7 +226,7 @@ async def check_driver(
     async def climb() -> str:
         """Take off and settle at ``altitude_m`` above the start; the figures."""
         t0_s = clock.now()
-        await vehicle.takeoff(flight_z_m)
+        await bounded("takeoff", vehicle.takeoff(flight_z_m))
         await vehicle.wait_until(lambda s: s.in_air, step_timeout_s)
         at_altitude = (lambda w: abs(w.median_position().z - flight_z_m) <= altitude_tolerance_m)
         try:
@@ -256,7 +263,7 @@ async def check_driver(
         target = Vec3(here.x + leg_m, here.y, flight_z_m)
         unit = Vec3(1.0, 0.0, 0.0)
         t0_s = clock.now()
-        await vehicle.goto(target, speed_m_s)
+        await bounded("goto", vehicle.goto(target, speed_m_s))
         w = Window()
         while True:
             w.add(vehicle.state)
@@ -300,7 +307,7 @@ async def check_driver(
     async def velocity_moves(name):
         if "velocity" not in driver.capabilities:
             try:
-                await driver.set_velocity(Vec3(0.5, 0, 0))
+                await bounded("set_velocity", driver.set_velocity(Vec3(0.5, 0, 0)))
             except CommandRejected as exc:
                 _expect(exc.reason is Reason.UNSUPPORTED, f"expected UNSUPPORTED, got {exc.reason.value}")
                 return
@@ -309,7 +316,7 @@ async def check_driver(
         p0 = before.median_position()
         v = Vec3(0.0, speed_m_s, 0.0)
         t0_s = clock.now()
-        await vehicle.set_velocity(v)
+        await bounded("set_velocity", vehicle.set_velocity(v))
         await clock.sleep(VELOCITY_RAMP_S)
         w = await watch(vehicle, VELOCITY_WINDOW_S)
         _expect(len(w) >= 2, f"too few samples ({len(w)}) in {VELOCITY_WINDOW_S:g} s")
@@ -329,7 +336,7 @@ async def check_driver(
         _expect(abs(moved.x) <= 0.5 * abs(moved.y) + tolerance_m, f"drifted {moved.x:.2f} m east ({figures})")
 
     async def holds(name):
-        await vehicle.hold()
+        await bounded("hold", vehicle.hold())
         first, settle_s = await settled("after hold")  # braking and drifting back are allowed
         here = first.median_position()
         w = await watch(vehicle, hold_window_s)
@@ -346,7 +353,7 @@ async def check_driver(
     async def arm_in_air_changes_nothing(name):
         before_mode = vehicle.state.mode
         before = (await watch(vehicle, settle_window_s)).median_position()
-        await vehicle.arm()  # a refusal fails the check (CommandRejected)
+        await bounded("arm", vehicle.arm())  # a refusal fails the check (CommandRejected)
         await clock.sleep(1.0)
         after = (await watch(vehicle, settle_window_s)).median_position()
         s = vehicle.state
@@ -360,7 +367,7 @@ async def check_driver(
 
     async def lands(name):
         t0_s = clock.now()
-        await vehicle.land()
+        await bounded("land", vehicle.land())
         await vehicle.wait_until(lambda s: not s.in_air, step_timeout_s * 2)
         took_s = clock.now() - t0_s
         z = (await watch(vehicle, 1.0)).median_position().z
@@ -380,7 +387,7 @@ async def check_driver(
         climbed = await climb()
         ground_z = start.z
         below = ground_z - vertical_change_m
-        await vehicle.set_velocity(Vec3(0.0, 0.0, -speed_m_s / 2))
+        await bounded("set_velocity", vehicle.set_velocity(Vec3(0.0, 0.0, -speed_m_s / 2)))
         # Polled, not awaited on the stream: an event-driven simulator sends no sample on its way down.
         deadline_s = clock.now() + 2 * altitude_m / speed_m_s + step_timeout_s
         recent = Window()
@@ -412,7 +419,7 @@ async def check_driver(
         reader = asyncio.get_running_loop().create_task(_drain(driver.telemetry()), name="hail-conformance-reader")
         try:
             await asyncio.sleep(0)  # the reader is waiting on the stream
-            await vehicle.close()  # closes the driver
+            await bounded("close()", vehicle.close())  # closes the driver
             done, _ = await asyncio.wait({reader}, timeout=step_timeout_s)
             _expect(bool(done), f"telemetry() still running {step_timeout_s:g} s after close()")
             reader.result()  # its error, if it failed instead of ending
@@ -425,8 +432,8 @@ async def check_driver(
             await asyncio.gather(reader, return_exceptions=True)
 
     async def closes(name):
-        await vehicle.close()
-        await driver.close()  # idempotent
+        await bounded("close()", vehicle.close())
+        await bounded("a second close()", driver.close())  # idempotent
 
     async def command_after_close(name):
         here = start
