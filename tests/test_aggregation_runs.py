@@ -215,3 +215,20 @@ def test_an_edge_beyond_the_attractions_reach_is_refused(monkeypatch):
     cfg = scenario_config(size_m=(100.0, 3.0), altitude_m=1.5, seed=1)
     with pytest.raises(hail.ConfigError, match="attraction's reach"):
         hail.parse_config(cfg)
+
+
+def test_a_lossy_link_retries_the_exchange_and_still_sends_no_coordination(monkeypatch):
+    """Log-normal fading at the meeting separation: requests and replies are lost and retried at the next
+    ticks; every message the medium carried is still a data message, and every pair still swapped."""
+    run, result, events = fly(monkeypatch, seed=4, comms={"model": "lognormal", "range_m": 0.5, "sigma_db": 8.0},
+                              cycles=8)
+    summary = result.algorithm
+    medium = run.context.comms
+    assert medium.sent > medium.delivered  # some were lost
+    m = summary["messages"]
+    assert m["medium_total"] == medium.sent == m["data"] + m["data_reply"] and m["coordination"] == 0
+    assert m["data"] > len(summary["cycles"])  # retried
+    assert all(not r["timed_out"] for r in summary["cycles"])
+    assert {c["kind"] for c in events["contact"]} <= {DATA, DATA_REPLY}
+    first_long = next(d for d in summary["disseminations"] if d["kind"] == "long")
+    assert first_long["cycles"] == 3

@@ -82,9 +82,9 @@ class SwarmNode:
             t = clock.now()
             self._refresh(t)
             self._merge(t, msg.payload["marks"])
-            if self.radio.reply(msg, DATA_REPLY, {"rendezvous": msg.payload["rendezvous"],
-                                                  "marks": self.store.hwm.copy()}) is not None:
-                self.sent[DATA_REPLY] += 1
+            self.sent[DATA_REPLY] += 1  # sent, whether or not it is heard: as the medium counts
+            self.radio.reply(msg, DATA_REPLY, {"rendezvous": msg.payload["rendezvous"],
+                                               "marks": self.store.hwm.copy()})
             self._done(msg.payload["rendezvous"], t)
 
     async def _exchange(self, k: int, partner: int) -> None:
