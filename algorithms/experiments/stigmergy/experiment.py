@@ -15,11 +15,10 @@ import math
 import os
 import signal
 import sys
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 
 from hail_algorithms.stigmergy.analysis import edge_lengths, predict
 
-from . import report
+from . import executors, report
 from .presets import PRESET_NAMES, SI_UNITS, preset as get_preset
 from .profiles import PROFILES
 from .scenarios import route_problem, scenario_config, square
@@ -157,6 +156,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="ferries start uniformly on the route, or near user 1 (default perimeter)")
     p.add_argument("--near-m", dest="near_m", type=bounded_float(LIMITS["near_m"]),
                    help="with --start near_user: start within this distance before user 1")
+    p.add_argument("--executor", metavar="process|dask://HOST:PORT",
+                   help="where the runs go: worker processes here (default), or the Dask cluster whose "
+                        "scheduler listens at HOST:PORT (docs/sweeps.md)")
     p.add_argument("--json", action="store_true", help="print one JSON object instead of the table")
     p.add_argument("--plot", metavar="FILE.png",
                    help="plot the requested speed of every ferry over the first run")
@@ -272,11 +274,13 @@ class Progress:
 
 
 def sweep(settings: dict, workers: int, progress: Progress | None = None, *, kwargs_of=None,
-          build=None) -> list[dict]:
+          build=None, executor: str | None = None) -> list[dict]:
     """All runs, summaries in seed order. Raises ``RunFailed`` for the first failed run.
 
     ``kwargs_of(settings, seed)`` gives one run's arguments and ``build(**kwargs)`` its configuration
-    (defaults: this experiment's ``run_kwargs`` and ``scenario_config``): the pool serves any experiment."""
+    (defaults: this experiment's ``run_kwargs`` and ``scenario_config``): the pool serves any experiment.
+    ``executor``: None or ``"process"`` for ``workers`` processes here (1: in this process), or
+    ``"dask://HOST:PORT"`` for the Dask cluster whose scheduler listens there."""
     runs, seed = settings["runs"], settings["seed"]
     jobs = [(i, (kwargs_of or run_kwargs)(settings, seed + i)) for i in range(runs)]
     summaries: list[dict | None] = [None] * runs
@@ -289,33 +293,39 @@ def sweep(settings: dict, workers: int, progress: Progress | None = None, *, kwa
         progress.step()
 
     workers = min(workers, runs)
-    if workers <= 1:
+    remote = executor not in (None, "process")
+    if workers <= 1 and not remote:
         for i, kw in jobs:
             take(*run_one(i, kw, build))
         return summaries
-    pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_ignores_ctrl_c)
+    executors.check_executor(executor)
+    _load_plugins(jobs[0][1], build)  # once, here: forked workers start with them, none imports them per run
+    results = (executors.dask_results(jobs, executor, build) if remote
+               else executors.local_results(jobs, workers, build, _worker_ignores_ctrl_c))
     old_term = _raise_on_sigterm()
     try:
-        index_of = {pool.submit(run_one, i, kw, build): i for i, kw in jobs}
-        pending = set(index_of)
-        while pending:
-            done, pending = wait(pending, return_when=FIRST_COMPLETED)
-            for fut in sorted(done, key=index_of.__getitem__):
-                exc = fut.exception()
-                if isinstance(exc, KeyboardInterrupt):  # Ctrl-C reached the workers too
-                    raise KeyboardInterrupt
-                if exc is not None:  # the worker process itself died (BrokenProcessPool and friends)
-                    i = index_of[fut]
-                    raise RunFailed(i, seed + i, f"{type(exc).__name__}: {exc}")
-                take(*fut.result())
-    except BaseException:
-        _stop_workers(pool)
+        for chunk in results:
+            for result in chunk:
+                take(*result)
+    except (KeyboardInterrupt, RunFailed, Terminated, executors.ExecutorError):
         raise
+    except Exception as exc:
+        # the worker process itself died (BrokenProcessPool and friends), or the cluster failed a task
+        done = [i for i, s in enumerate(summaries) if s is None]
+        i = done[0] if done else 0
+        raise RunFailed(i, seed + i, f"{type(exc).__name__}: {exc}") from exc
     finally:
+        results.close()  # stops the workers when the sweep ends early
         if old_term is not None:
             signal.signal(signal.SIGTERM, old_term)
-    pool.shutdown(wait=True)
     return summaries
+
+
+def _load_plugins(kwargs: dict, build=None) -> None:
+    """Import the driver and algorithm the runs use (validating one configuration loads them)."""
+    import hail
+
+    hail.parse_config((build or scenario_config)(**kwargs))
 
 
 def _worker_ignores_ctrl_c() -> None:
@@ -332,17 +342,6 @@ def _raise_on_sigterm():
         return signal.signal(signal.SIGTERM, terminated)
     except ValueError:  # not the main thread: leave SIGTERM alone
         return None
-
-
-def _stop_workers(pool: ProcessPoolExecutor) -> None:
-    """Stop now: busy workers are terminated (waiting for their runs could take minutes)."""
-    processes = list((getattr(pool, "_processes", None) or {}).values())  # the executor has no public handle
-    pool.shutdown(wait=False, cancel_futures=True)
-    for p in processes:
-        if p.is_alive():
-            p.terminate()
-    for p in processes:
-        p.join(timeout=5)
 
 
 def make_plot(settings: dict, path: str, units: dict) -> dict:
@@ -390,6 +389,10 @@ def main(argv: list[str] | None = None) -> int:
         return _fail(str(exc), 2)
     units = pre.units if pre is not None else SI_UNITS
     workers = args.workers or os.cpu_count() or 1
+    try:
+        executors.check_executor(args.executor)
+    except executors.ExecutorError as exc:
+        return _fail(str(exc), 2)
 
     plot_info = None
     try:
@@ -404,9 +407,11 @@ def main(argv: list[str] | None = None) -> int:
                 plot_info = make_plot(settings, args.plot, units)
             except OSError as exc:
                 return _fail(f"cannot write the plot {args.plot}: {exc.strerror or exc}", 2)
-        summaries = sweep(settings, workers)
+        summaries = sweep(settings, workers, executor=args.executor)
     except RunFailed as exc:
         return _fail(str(exc), 1)
+    except executors.ExecutorError as exc:
+        return _fail(str(exc), 2)
     except Terminated:
         return _fail("terminated", 143)
 
@@ -422,6 +427,8 @@ def main(argv: list[str] | None = None) -> int:
                                                          settings["s_max"], settings["decay"]).as_dict()
     rep = report.build(parameters, units, summaries, predicted, pre, overridden)
     rep["workers"] = min(workers, settings["runs"])
+    if args.executor not in (None, "process"):
+        rep["executor"] = args.executor
     rep["plot"] = plot_info
     if args.json:
         print(report.to_json(rep))
