@@ -121,6 +121,19 @@ def test_connect_failures_say_which_uri_and_what_was_missing():
     assert "not as a Crazyflie" in str(wrong_protocol("u", -1))
 
 
+def test_high_level_answers_become_refusals_in_the_firmwares_words():
+    import errno
+    from hail_drivers.crazyflie.results import HL_GO_TO_2, HL_LAND_2, HL_TAKEOFF_2, hl_refusal
+    e = hl_refusal("takeoff", HL_TAKEOFF_2, 1)
+    assert e.reason is Reason.VEHICLE_REJECTED and "unless it is stopped" in str(e)
+    assert "landing already" in str(hl_refusal("land", HL_LAND_2, 1))
+    assert "EBUSY" in str(hl_refusal("goto", HL_GO_TO_2, errno.EBUSY))
+    assert hl_refusal("goto", HL_GO_TO_2, errno.ENOEXEC).reason is Reason.UNSUPPORTED
+    assert hl_refusal("goto", HL_GO_TO_2, errno.EINVAL).reason is Reason.INVALID
+    odd = hl_refusal("goto", HL_GO_TO_2, errno.ENOMEM)
+    assert odd.reason is Reason.VEHICLE_REJECTED and "ENOMEM" in str(odd) and str(errno.ENOMEM) in str(odd)
+
+
 def test_cflib_exceptions_become_hail_errors():
     assert isinstance(translate(OSError("boom"), "goto"), LinkError)
     rejected = translate(KeyError("pm.vbat"), "log")
@@ -635,3 +648,61 @@ def test_a_plain_cflib_script_flies_an_emulated_crazyflie(tmp_path):
             block.stop()
     rates = [b[0] - a[0] for a, b in zip(samples, samples[1:])]
     assert sorted(rates)[len(rates) // 2] == pytest.approx(0.05, abs=0.01)  # the block's 20 Hz
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+async def test_what_the_firmware_would_ignore_is_refused_in_its_words(tmp_path):
+    from crazyflie_harness import Emulator
+    with Emulator() as emu:
+        driver = _driver(emu.uri(0), tmp_path)
+        try:
+            await driver.connect(10)
+            with pytest.raises(CommandRejected) as err:
+                await driver.takeoff(1.0)  # not armed: the supervisor would keep the motors off
+            assert err.value.reason is Reason.VEHICLE_REJECTED and "not armed" in str(err.value)
+            assert "Can be armed" in str(err.value)
+            await driver.arm()
+            with pytest.raises(CommandRejected) as err:
+                await driver.set_velocity(Vec3(0.5, 0, 0))  # on the ground: setpoints would take off
+            assert err.value.reason is Reason.VEHICLE_REJECTED and "not flying" in str(err.value)
+            await driver.takeoff(1.0)
+            with pytest.raises(CommandRejected) as err:
+                await driver.takeoff(1.5)  # the planner takes off only when stopped: its answer, its words
+            assert err.value.reason is Reason.VEHICLE_REJECTED and "unless it is stopped" in str(err.value)
+        finally:
+            await driver.close()
+
+
+@pytest.mark.slow
+@pytest.mark.realtime
+async def test_closing_in_the_air_hovers_or_with_emergency_stop_on_interrupt_stops_the_motors(tmp_path):
+    from crazyflie_harness import Emulator
+
+    async def connected(**options):
+        d = _driver(emu.uri(0), tmp_path, **options)
+        await d.connect(10)
+        await asyncio.sleep(0.2)  # a few samples
+        return d
+
+    with Emulator() as emu:
+        first = await connected()
+        await first.arm()
+        await first.takeoff(1.0)
+        while not (first.feed.in_air and first.feed.position.z > 0.95):
+            await asyncio.sleep(0.05)
+        await first.close()  # by default: it keeps hovering where it is
+        second = await connected(emergency_stop_on_interrupt=True)
+        try:
+            assert second.feed.in_air and second.feed.position.z > 0.9
+        finally:
+            await second.close()  # now: motors off
+        third = await connected()
+        try:
+            for _ in range(100):
+                if not third.feed.in_air and third.feed.position.z < 0.05:
+                    break
+                await asyncio.sleep(0.05)
+            assert not third.feed.in_air and third.feed.position.z < 0.05, (third.feed.position, third.feed.supervisor)
+        finally:
+            await third.close()

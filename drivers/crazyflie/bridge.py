@@ -203,18 +203,28 @@ class CflibBridge:
         await self.call(add_and_start, what=f"log block {name}")
         return block
 
+    def _detach_link(self) -> None:
+        link, self.cf.link = self.cf.link, None
+        if link is not None:
+            link.close()
+
     def link_stats(self) -> Any:
         """The resending link's counters, if that link carries this Crazyflie."""
         link = self.cf.link
         return link if isinstance(link, resending.ResendingUdpLink) else None
 
-    async def close(self) -> None:
+    async def close(self, keep_motors: bool = False) -> None:
+        """Close the link. cflib's ``close_link`` first sends a zero-thrust setpoint, which stops the
+        motors of a flying Crazyflie; ``keep_motors`` closes the link under cflib before that, so the
+        firmware goes on with what it was doing (a landing, a hover)."""
         if self._open:
             self._open = False
             try:
                 if self.cf.link is not None and self.stage == "done":
                     # the firmware streams its log blocks until told otherwise, into the next connect
                     await self.call(self.cf.log.reset, what="log reset", timeout_s=CLOSE_TIMEOUT_S)
+                if keep_motors:
+                    await self.call(self._detach_link, what="close link", timeout_s=CLOSE_TIMEOUT_S)
                 await self.call(self.cf.close_link, what="close link", timeout_s=CLOSE_TIMEOUT_S)
             except LinkError as exc:
                 log.warning("%s", exc)

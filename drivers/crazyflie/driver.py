@@ -157,7 +157,7 @@ class CrazyflieDriver(Driver):
     def _position_ok(self) -> bool:
         return self._extpos is None or self._extpos.fresh()
 
-    async def _teardown(self) -> None:
+    async def _teardown(self, keep_motors: bool = False) -> None:
         if self._stream is not None:
             await self._stream.stop()
         if self._extpos is not None:
@@ -165,21 +165,25 @@ class CrazyflieDriver(Driver):
         if self.feed is not None:
             self.feed.stop()
         if self.bridge is not None:
-            await self.bridge.close()
+            await self.bridge.close(keep_motors)
 
     async def close(self) -> None:
         if not self._link.should_close():
             return
-        if self._link.connected and self.feed is not None and self.feed.connected and self.feed.in_air:
+        flying = self._link.connected and self.feed is not None and self.feed.in_air
+        stopped = False
+        if flying and self.feed.connected:
             try:
                 if self.opts.emergency_stop_on_interrupt:
                     log.warning("%s: closing while in the air: emergency stop", self.vehicle_id)
                     await self._emergency_stop()
+                    stopped = True
                 elif self._stream is not None and self._stream.running:
                     await self._hold_here()  # without setpoints the firmware would cut the motors
             except HailError as exc:
                 log.warning("%s: at close: %s", self.vehicle_id, exc)
-        await self._teardown()
+        # in the air, the Crazyflie goes on with its last command (a landing, a hover): no zero thrust
+        await self._teardown(keep_motors=flying and not stopped)
         self._link.connected = False
         self._samples.end()
 
@@ -251,9 +255,7 @@ class CrazyflieDriver(Driver):
 
     async def _emergency_stop(self) -> None:
         await self._stream.stop()
-        cf = self.bridge.cf
-        await self._call("emergency stop", cf.supervisor.send_emergency_stop)
-        await self._call("emergency stop", cf.loc.send_emergency_stop)
+        await self._call("emergency stop", self.bridge.cf.supervisor.send_emergency_stop)
 
     async def _hold_here(self) -> None:
         await self._to_high_level("hold")
@@ -316,7 +318,6 @@ class CrazyflieDriver(Driver):
             if self.opts.emergency_stop_on_land_failure and self.feed.in_air:
                 log.error("%s: land failed (%s): emergency stop", self.vehicle_id, exc)
                 self.bridge.submit(self.bridge.cf.supervisor.send_emergency_stop)
-                self.bridge.submit(self.bridge.cf.loc.send_emergency_stop)
             raise
         self.feed.target = Vec3(self.feed.position.x, self.feed.position.y, self.opts.ground_z_m)
 

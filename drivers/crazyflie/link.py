@@ -43,7 +43,7 @@ CMD_RESET_LOGGING = 5
 SUPERVISOR_REPLY_BIT = 0x80
 
 INITIAL_RTO_S = 0.2  # before a round trip was measured (cflib's own resend timeout)
-MIN_RTO_S = 0.05
+MIN_RTO_S = 0.03
 MAX_RTO_S = 1.0
 MAX_TRIES = 20  # a request the firmware never answers (an unknown command) is not sent for ever
 RECV_SLICE_S = 0.05  # the receive thread wakes at least this often (resends, close)
