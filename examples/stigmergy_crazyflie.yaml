@@ -43,3 +43,4 @@ run:
   duration_s: 400
   seed: 7
   launch: {altitude_m: 1.0, separation_m: 1.0}
+  on_stop: land   # a Crazyflie left hovering flies until its battery is flat
