@@ -13,6 +13,7 @@ import errno
 import json
 import math
 import re
+import signal
 import socket
 import struct
 import time
@@ -27,7 +28,7 @@ from cflib.crazyflie.commander import Commander
 from hail.types import Vec3
 from hail_drivers.crazyflie.emulator import catalog, cli, commander, crtp, log_blocks, toc as T
 from hail_drivers.crazyflie.emulator import supervisor as S
-from hail_drivers.crazyflie.emulator.localization import Estimate
+from hail_drivers.crazyflie.emulator.localization import Estimate, quaternion_from_yaw, yaw_from_quaternion
 from hail_drivers.crazyflie.emulator.params import Param, ParamTable
 from hail_drivers.crazyflie.emulator.vehicle import Vehicle
 
@@ -216,6 +217,16 @@ def test_supervisor_refusals_emergency_stop_locks_and_the_vehicle_falls():
     assert v.request_arming(4.0, False)  # disarming what is disarmed succeeds
 
 
+def test_an_auto_arming_crazyflie_arms_itself_and_stays_armed_after_landing():
+    v = Vehicle(Vec3(), 0.0, auto_arm=True)
+    v.advance(0.1)
+    assert v.info_bits(0.1) & S.IS_ARMED and v.info_bits(0.1) & S.IS_AUTO_ARMED
+    assert v.takeoff(0.1, 1.0, None, 1.0) == 0
+    assert v.land(1.1, 0.0, None, 1.0) == 0
+    v.advance(40.0)
+    assert v.supervisor.armed and not v.flight.in_air
+
+
 def test_armed_without_flying_disarms_after_the_preflight_timeout():
     v = Vehicle(Vec3(), 0.0)
     assert v.request_arming(0.0, True) and v.request_arming(1.0, True)
@@ -325,6 +336,13 @@ def test_a_mocap_only_estimate_starts_at_the_origin_follows_extpos_and_goes_stal
     v.go_to(2.0, Vec3(3.0, 1.0, 1.0), 0.0, 1.0)
     assert v.estimated(3.0)[0] == pytest.approx(Vec3(3.0, 1.0, 1.0)) and v.truth(3.0)[0].x == pytest.approx(2.5)
     assert Estimate(False, Vec3(5, 5, 0)).to_estimate(Vec3(5, 5, 0)) == Vec3(5, 5, 0)
+    # a pose's orientation sets the estimated yaw; yaw commands are flown in the estimate's frame
+    q = quaternion_from_yaw(math.radians(30.0))
+    assert math.degrees(yaw_from_quaternion(q)) == pytest.approx(30.0)
+    v.external_position(3.0, v.estimated(3.0)[0], math.degrees(yaw_from_quaternion(q)))
+    assert v.estimated_yaw(3.0) == pytest.approx(30.0) and v.yaw.at(3.0) == pytest.approx(0.0)
+    v.go_to(3.0, Vec3(3.0, 1.0, 1.0), 90.0, 1.0)
+    assert v.estimated_yaw(4.0) == pytest.approx(90.0) and v.yaw.at(4.0) == pytest.approx(60.0)
 
 
 # -- command line ------------------------------------------------------------------------------------------------
@@ -529,7 +547,9 @@ def test_every_crazyflie_of_one_process_answers_on_its_own_port():
         finally:
             for link in links:
                 link.close()
-        assert len([l for l in emu.lines if l.startswith("crazyflie ")]) == 3
+        assert len([line for line in emu.lines if line.startswith("crazyflie ")]) == 3
+        assert emu.stop(signal.SIGTERM) == 0  # SIGTERM is a clean stop too
+        assert all(udp_port_free(p) for p in emu.ports)
 
 
 @pytest.mark.slow

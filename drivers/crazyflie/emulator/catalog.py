@@ -49,7 +49,7 @@ def sample(vehicle: Vehicle, t_s: float) -> Sample:
     truth, vel = vehicle.truth(t_s)
     est = vehicle.estimate
     position = est.to_estimate(truth)
-    return Sample(t_s, position, vel, vehicle.yaw.at(t_s), vehicle.vbat(), vehicle.battery_fraction(),
+    return Sample(t_s, position, vel, vehicle.estimated_yaw(t_s), vehicle.vbat(), vehicle.battery_fraction(),
                   vehicle.info_bits(t_s), est.variance_m2(t_s), vehicle.target, vehicle.flight.in_air, truth,
                   est.last_external or Vec3())
 

@@ -8,7 +8,7 @@ before the first one the estimate sits at the origin, where the Kalman filter st
 More than ``valid_s`` (0.5 s) without one and the estimate is invalid: its variance grows
 by 1 m^2/s (capped at 100), as ``kalman.varPX/Y/Z`` show. Commands given in the estimate's
 frame are flown by the truth minus the offset, so a vehicle steered by a shifted mocap
-flies shifted.
+flies shifted. An external pose's orientation sets the estimated yaw the same way.
 
 Localization port packets (cflib ``Localization``): channel 0 external position
 ``<fff``; channel 1 generic: ``EXT_POSE`` (8) ``<Bfffffff`` (x, y, z, qx, qy, qz, qw),
@@ -69,6 +69,7 @@ class Estimate:
         self.offset = Vec3(-truth.x, -truth.y, -truth.z) if mocap_only else Vec3()
         self.last_fed_s: float | None = None
         self.last_external: Vec3 | None = None
+        self.yaw_offset_deg = 0.0  # estimate minus truth, from external poses
         self.received = 0
 
     def feed(self, t_s: float, external: Vec3, truth: Vec3) -> None:
@@ -82,6 +83,7 @@ class Estimate:
         if self.mocap_only:
             self.offset = Vec3(-truth.x, -truth.y, -truth.z)
             self.last_fed_s = None
+            self.yaw_offset_deg = 0.0
 
     def valid(self, t_s: float) -> bool:
         if not self.mocap_only:

@@ -201,8 +201,10 @@ class CrazyflieNode:
         if msg is None:
             return
         t = self.clock()
-        if msg.kind in ("extpos", "extpose"):
+        if msg.kind == "extpos":
             self.vehicle.external_position(t, msg.position)
+        elif msg.kind == "extpose":
+            self.vehicle.external_position(t, msg.position, math.degrees(loc.yaw_from_quaternion(msg.quaternion)))
         elif msg.kind == "emergency_stop":
             self.vehicle.emergency_stop(t)
         elif msg.kind == "emergency_stop_watchdog":

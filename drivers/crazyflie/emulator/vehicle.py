@@ -167,6 +167,9 @@ class Vehicle:
         p, v = self.flight.state_at(t_s)
         return self.estimate.to_estimate(p), v
 
+    def estimated_yaw(self, t_s: float) -> float:
+        return _wrap_deg(self.yaw.at(t_s) + self.estimate.yaw_offset_deg)
+
     def battery_fraction(self) -> float:
         return max(0.0, 1.0 - self.battery_drain_per_s * self.air_time_s)
 
@@ -242,7 +245,8 @@ class Vehicle:
             return  # planned, not flown: the low-level setpoints hold the priority
         self.source = SRC_HL
         yaw_now = self.yaw.at(t_s)
-        self.yaw = YawTrack.towards(t_s, yaw_now, yaw_now if yaw_deg is None else yaw_deg, duration_s)
+        yaw_to = yaw_now if yaw_deg is None else yaw_deg - self.estimate.yaw_offset_deg
+        self.yaw = YawTrack.towards(t_s, yaw_now, yaw_to, duration_s)
         if not self.supervisor.motors_allowed:
             return  # the supervisor replaces the setpoints with motors off: the vehicle stays put
         f = self.flight
@@ -288,7 +292,7 @@ class Vehicle:
         if relative:
             base = self.target if continuing else self.estimated(t_s)[0]
             target_m = Vec3(base.x + target_m.x, base.y + target_m.y, base.z + target_m.z)
-            yaw_deg = self.yaw.at(t_s) + yaw_deg
+            yaw_deg = self.estimated_yaw(t_s) + yaw_deg
         self.hl_state = HL_FLYING
         self._plan(t_s, Vec3(*target_m), yaw_deg, duration_s, linear=linear, keep_velocity=True)
         return 0
@@ -349,7 +353,7 @@ class Vehicle:
             t_z = abs(target.z - p.z) / self.limits.z_vel_max_m_s
             motion = plan_goto(t_s, p, _STILL, target, d / max(t_xy, t_z))
         self._fly(t_s, motion)
-        self.yaw = YawTrack(t_s, _wrap_deg(yaw_deg), 0.0)
+        self.yaw = YawTrack(t_s, _wrap_deg(yaw_deg - self.estimate.yaw_offset_deg), 0.0)
 
     def setpoint_hover(self, t_s: float, vx_body: float, vy_body: float, yaw_rate_deg_s: float,
                        z_m: float) -> None:
@@ -400,8 +404,11 @@ class Vehicle:
 
     # -- localization --------------------------------------------------------------------
     def external_position(self, t_s: float, position: Vec3, yaw_deg: float | None = None) -> None:
+        """An external position (and, from a pose, the yaw it says): the estimate takes them."""
         self.advance(t_s)
         self.estimate.feed(t_s, position, self.flight.position_at(t_s))
+        if yaw_deg is not None:
+            self.estimate.yaw_offset_deg = _wrap_deg(yaw_deg - self.yaw.at(t_s))
 
     def reset_estimate(self, t_s: float) -> None:
         self.advance(t_s)
