@@ -683,3 +683,27 @@ async def test_link_faults_drop_a_seeded_fraction_delay_and_fall_silent():
     got, _, stats = await delivered(Faults(drop_after_s=1.0), clock=lambda: now[0], n=200,
                                     before=lambda i: now.__setitem__(0, 0.5 if i < 100 else 1.5))
     assert [i for i, _ in got] == list(range(100)) and stats.dropped_in == 100  # silent from 1 s of link time on
+
+
+@pytest.mark.realtime
+async def test_malformed_packets_on_every_port_are_dropped_without_an_error():
+    import random
+    from hail_drivers.crazyflie.emulator.node import CrazyflieNode, NodeConfig
+    loop = asyncio.get_running_loop()
+    now = [0.0]  # a clock the test steps: 10 ms a packet
+    node = CrazyflieNode(NodeConfig(index=0, port=0, start=Vec3()), lambda: now[0])
+    rng = random.Random(5)
+    try:  # not started: no socket, what it answers goes nowhere
+        node.vehicle.request_arming(0.0, True)
+        for k in range(20000):
+            now[0] = k / 100.0
+            port = rng.choice([0, 2, 3, 4, 5, 6, 7, 8, 9, 13, 15, rng.randrange(16)])
+            body = bytes(rng.randrange(256) for _ in range(rng.randrange(31)))
+            if body and rng.random() < 0.5:  # a valid command byte with a short or odd payload
+                body = bytes((rng.choice([0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 0x0C]),)) + body[1:]
+            node._datagram(bytes(((port << 4) | 0x0C | rng.randrange(4),)) + body)
+        node.vehicle.advance(k / 100.0 + 1.0)
+        p, v = node.vehicle.truth(k / 100.0 + 1.0)
+        assert p.is_finite() and v.is_finite()
+    finally:
+        node.close()
