@@ -311,6 +311,12 @@ class HoldDriftsAfterSettling(MockDriver):
         await super().close()
 
 
+class HoldCreepsAfterSettling(HoldDriftsAfterSettling):
+    """Creeps away more slowly: within the position tolerance by the end of the hold window, but moving."""
+
+    DRIFT_M_S = 0.35
+
+
 BROKEN = [
     (IgnoresSpeed, "goto honours the commanded speed", "faster than"),
     (Dawdles, "goto honours the commanded speed", "speed not honoured"),
@@ -335,6 +341,7 @@ BROKEN = [
     (ConnectsToNobody, CONNECT_TIMEOUT, "connect() returned, yet no vehicle answers"),
     (NeverArms, "arms", "still refused after"),
     (HoldHangs, "hold stops it", "hold still waiting after 30 s"),
+    (HoldCreepsAfterSettling, "hold stops it", "still moving at 0.35 m/s"),
     (TakeoffStopsShort, "takes off to altitude", "takeoff stopped at z=1.00 m, the target altitude is 2.00 m"),
     (HoldDriftsAfterSettling, "hold stops it", "drifted"),
 ]
@@ -513,6 +520,7 @@ NOISY_BROKEN = [
     (Dawdles, "goto honours the commanded speed", "speed not honoured"),
     (HoldKeepsGoing, "hold stops it", "not settled"),
     (HoldDriftsAfterSettling, "hold stops it", "drifted"),
+    (HoldCreepsAfterSettling, "hold stops it", "s after settling at"),  # drifted or still moving
     (TakeoffStopsShort, "takes off to altitude", "takeoff stopped at z="),
     (VelocityGoesSideways, "velocity command moves the vehicle", "moved north at"),
     (LandsInTheAir, "lands and reports on ground", "landed at z="),

@@ -130,7 +130,8 @@ async def check_driver(
     - takeoff reaches ``altitude_m`` above where the vehicle stood at connect (the median of its
       first samples) and stays there for ``takeoff_stay_s``;
     - hold: after settling (braking and drifting back allowed), the median position over the
-      last ``settle_window_s`` of ``hold_window_s`` stays within the tolerances of where it settled;
+      last ``settle_window_s`` of ``hold_window_s`` stays within the tolerances of where it settled,
+      and the median reported speed over ``hold_window_s`` below ``settle_speed_m_s``;
     - the goto's cruise speed (fitted over the middle of the leg) is within ``speed_tolerance``
       (a fraction) of ``speed_m_s``, and the leg takes at most ``leg_m / speed_m_s`` times 1.25 plus
       ``speed_slack_s`` (acceleration, settling); arriving much faster always fails;
@@ -342,13 +343,19 @@ async def check_driver(
         w = await watch(vehicle, hold_window_s)
         end = w.tail(settle_window_s).median_position()
         drift_m, drift_z_m = (end - here).norm_xy(), abs(end.z - here.z)
+        creep_m_s = w.median_speed_m_s()
         measured(name, f"settled {settle_s:.1f} s after the hold at {describe(here)}; then drifted {drift_m:.2f} m "
-                       f"horizontally and {drift_z_m:.2f} m vertically in {hold_window_s:g} s "
+                       f"horizontally and {drift_z_m:.2f} m vertically in {hold_window_s:g} s at a median "
+                       f"{creep_m_s:.2f} m/s "
                        f"(medians of {len(first)} and {len(w.tail(settle_window_s))} samples)")
         _expect(drift_m <= tolerance_m and drift_z_m <= vertical_change_m,
                 f"drifted {drift_m:.2f} m horizontally and {drift_z_m:.2f} m vertically while holding, in "
                 f"{hold_window_s:g} s after settling at {describe(here)} (tolerances {tolerance_m:g} m and "
                 f"{vertical_change_m:.2f} m)")
+        # and it stays settled: a slow creep within the tolerance still shows in the reported speed
+        _expect(creep_m_s <= settle_speed_m_s,
+                f"still moving at {creep_m_s:.2f} m/s (median reported speed over {hold_window_s:g} s after settling "
+                f"at {describe(here)}; settled is below {settle_speed_m_s:g} m/s)")
 
     async def arm_in_air_changes_nothing(name):
         before_mode = vehicle.state.mode
