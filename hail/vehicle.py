@@ -49,6 +49,12 @@ def _no_events(kind: str, record: dict) -> None:
     pass
 
 
+def _expire(fut: asyncio.Future, expired: list) -> None:
+    expired.append(True)
+    if not fut.done():
+        fut.set_result(None)
+
+
 class Vehicle:
     def __init__(
         self,
@@ -80,6 +86,7 @@ class Vehicle:
         self.fence_guard = FenceGuard(self)
         self._background: set[asyncio.Task] = set()  # safety holds; awaited at close
         self._states: Broadcast[State] = Broadcast()
+        self._waiters: list[tuple[Callable[[State], bool], asyncio.Future]] = []  # wait_until's, in order
         self._pump_task: asyncio.Task | None = None
         self._watchdog: asyncio.TimerHandle | None = None
         self._samples = False  # does the driver compute exact state on demand?
@@ -127,6 +134,7 @@ class Vehicle:
             self._pump_task = None
         await self.driver.close()
         self._states.close()
+        self._wake_waiters(None)
 
     # -- state ---------------------------------------------------------------
     def _make_state(self, tel: Telemetry | None, now_s: float) -> State:
@@ -207,11 +215,13 @@ class Vehicle:
 
     def _on_telemetry(self, tel: Telemetry) -> None:
         self._tel = tel
-        if self._states.subscribers or self._listening():  # a State only for someone to see
+        if self._states.subscribers or self._waiters or self._listening():  # a State only for someone to see
             now_s = clock.now()
             state = self._make_state(tel, now_s)
             self._state_cache = (tel, now_s, self.target, self.gate.on, state)
             self._states.publish(state)
+            if self._waiters:
+                self._wake_waiters(state)
             self._emit("state", {"vehicle": self.id, "state": state})
         if not self._samples:
             if self._watchdog is not None:
@@ -414,19 +424,55 @@ class Vehicle:
     # -- waiting -------------------------------------------------------------------
     async def wait_until(self, predicate: Callable[[State], bool], timeout_s: float | None = None) -> State:
         """The first state (current or future) for which ``predicate`` holds; ``WaitTimeout`` after
-        ``timeout_s``, ``LinkError`` if telemetry ends first."""
-        sub = self._states.subscribe()
+        ``timeout_s``, ``LinkError`` if telemetry ends first.
+
+        One future and one deadline timer (this sits on every arrival): the predicate is tried on
+        each state as it is published, and the waiting task wakes once, with the state that holds.
+        The deadline is scheduled exactly as ``asyncio.timeout`` would (the same instant, call_soon
+        when already due) and wins a tie with a matching state, as it would."""
+        limit_s = as_timeout(timeout_s, "seconds", "timeout")
+        loop = asyncio.get_running_loop()
+        fut = loop.create_future()
+        expired: list[bool] = []
+        timer = None
+        if limit_s is not None:
+            when = loop.time() + limit_s
+            timer = (loop.call_soon(_expire, fut, expired) if when <= loop.time()
+                     else loop.call_at(when, _expire, fut, expired))
         try:
-            async with clock.timeout(timeout_s):
-                s = self.state
-                if predicate(s):
-                    return s
-                async for s in sub:
-                    if predicate(s):
-                        return s
-            raise LinkError(f"{self.id}: telemetry ended")
+            s = self.state
+            if predicate(s):
+                return s
+            if self._states.closed:
+                raise LinkError(f"{self.id}: telemetry ended")
+            waiter = (predicate, fut)
+            self._waiters.append(waiter)
+            try:
+                s = await fut
+            finally:
+                self._waiters.remove(waiter)
+            if expired:
+                raise WaitTimeout(f"timed out after {limit_s:g} s")
+            if s is None:
+                raise LinkError(f"{self.id}: telemetry ended")
+            return s
         finally:
-            sub.close()
+            if timer is not None and not expired:
+                timer.cancel()
+
+    def _wake_waiters(self, state: State | None) -> None:
+        """Each waiter whose predicate ``state`` satisfies wakes with it (None: telemetry ended)."""
+        for predicate, fut in tuple(self._waiters):
+            if fut.done():
+                continue
+            if state is None:
+                fut.set_result(None)
+                continue
+            try:
+                if predicate(state):
+                    fut.set_result(state)
+            except Exception as exc:  # the waiting task raises it, as if it had tried the state itself
+                fut.set_exception(exc)
 
     async def arrived(self, target=None, tolerance_m: float | None = None, timeout_s: float | None = None, *,
                       horizontal_m: float | None = None, vertical_m: float | None = None) -> State:

@@ -24,7 +24,9 @@ from __future__ import annotations
 
 import asyncio
 import ctypes
+import heapq
 import math
+import os
 import selectors
 import signal
 import threading
@@ -36,7 +38,11 @@ from .errors import DeadlockError, LivelockError
 # ``asyncio.get_running_loop()`` (on 3.11 a getpid system call; a run reads the clock ~30 times a leg).
 running_loops: dict[int, "VirtualTimeLoop"] = {}
 
-_POLL_EVERY = 64  # busy iterations between real polls of the file descriptors
+_POLL_EVERY = 64  # busy iterations (and clock advances) between real polls of the file descriptors
+_MAX_SELECT_S = 24 * 3600.0  # asyncio's MAXIMUM_SELECT_TIMEOUT: one advance jumps at most this far
+# asyncio's thresholds for sweeping cancelled timers out of the heap (the same, so the heap is the same)
+_MIN_SCHEDULED_TIMER_HANDLES = 100
+_MIN_CANCELLED_TIMER_HANDLES_FRACTION = 0.5
 LIVELOCK_AFTER_S = 20.0  # wall seconds without the virtual clock advancing: far beyond any sane callback burst
 _SIGNAL_BUSY_S = 1.0  # a signal arriving while one callback has run this long interrupts that callback
 _PACED_WAIT_S = 0.1  # paced: one real wait at most this long, so the watchdogs see the clock move
@@ -79,6 +85,7 @@ class _VirtualSelector(selectors.BaseSelector):
     def __init__(self, loop_ref: "VirtualTimeLoop", deadlock_grace_s: float):
         self._real = selectors.DefaultSelector()
         self._zero_polls = 0
+        self._advances = 0  # clock advances since the last real poll (the loop's own iteration)
         self._loop = loop_ref
         self._grace_s = deadlock_grace_s
 
@@ -128,6 +135,7 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
     """``asyncio.SelectorEventLoop`` whose ``time()`` is virtual and starts at 0."""
 
     _hail_epoch_s = 0.0  # hail.clock's epoch (set_epoch overrides it per loop)
+    _woken = False  # something wrote to the self-pipe since the last real poll
 
     def __init__(self, deadlock_grace_s: float = 0.25, livelock_after_s: float | None = None,
                  rate: float | None = None):
@@ -158,35 +166,80 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
                                        "without the clock advancing")
 
     def _run_once(self):
+        """One iteration, as ``BaseEventLoop._run_once`` does it (the same timer heap, the same
+        order of callbacks, so runs are unchanged), with the virtual selector's work inline: the
+        clock jumps to the next timer, and the real selector is polled only every ``_POLL_EVERY``
+        iterations (signals, other threads) or when nothing at all is scheduled."""
         self._step_wall_s = time.monotonic()
-        super()._run_once()
+        if self.pacer is not None or self._debug:  # a real wait, or asyncio's slow-callback reports
+            return super()._run_once()
+        scheduled = self._scheduled
+        count = len(scheduled)
+        if count > _MIN_SCHEDULED_TIMER_HANDLES and \
+                self._timer_cancelled_count / count > _MIN_CANCELLED_TIMER_HANDLES_FRACTION:
+            kept = []
+            for handle in scheduled:
+                if handle._cancelled:
+                    handle._scheduled = False
+                else:
+                    kept.append(handle)
+            heapq.heapify(kept)
+            self._scheduled = scheduled = kept
+            self._timer_cancelled_count = 0
+        else:
+            while scheduled and scheduled[0]._cancelled:
+                self._timer_cancelled_count -= 1
+                heapq.heappop(scheduled)._scheduled = False
+
+        ready = self._ready
+        selector = self._selector
+        if not (ready or self._stopping) and scheduled \
+                and (timeout := min(max(0, scheduled[0]._when - self._virtual_now_s), _MAX_SELECT_S)) > 0:
+            self._advance(timeout)
+            selector._advances += 1
+            if selector._advances >= _POLL_EVERY or self._woken:  # a signal or a thread wrote to the self-pipe
+                selector._advances = 0
+                self._woken = False
+                self._process_events(selector._real.select(0))
+        elif ready or self._stopping or scheduled:
+            self._unstick()
+            selector._zero_polls += 1
+            if selector._zero_polls >= _POLL_EVERY:
+                selector._zero_polls = 0
+                self._check_livelock()
+                self._process_events(selector._real.select(0))
+        else:
+            self._process_events(selector.select(None))  # waits for a thread or a signal, or DeadlockError
+
+        end_s = self._virtual_now_s + self._clock_resolution
+        while scheduled:
+            handle = scheduled[0]
+            if handle._when >= end_s:
+                break
+            heapq.heappop(scheduled)._scheduled = False
+            ready.append(handle)
+        popleft = ready.popleft
+        for _ in range(len(ready)):
+            handle = popleft()
+            if not handle._cancelled:
+                handle._run()
+        handle = None  # breaks a cycle when an exception occurs
 
     def run_forever(self):
         self._loop_thread_id = thread_id = threading.get_ident()
         self._progress_wall_s = self._step_wall_s = time.monotonic()
-        done = threading.Event()
-        watchdog = threading.Thread(target=self._watch, args=(done,), name="hail-vloop-watchdog", daemon=True)
-        watchdog.start()
-        outer = running_loops.get(thread_id)
-        running_loops[thread_id] = self
+        with _watchdog.lock:
+            outer = running_loops.get(thread_id)
+            running_loops[thread_id] = self
+        _watchdog.ensure(self)
         try:
             super().run_forever()
         finally:
-            if outer is None:
-                running_loops.pop(thread_id, None)
-            else:
-                running_loops[thread_id] = outer
-            done.set()
-            watchdog.join()
-
-    def _watch(self, done: threading.Event) -> None:
-        """One callback that never returns cannot be seen from inside the loop: raise
-        ``LivelockError`` inside it from here (the next loop iteration resets the stall)."""
-        period_s = min(1.0, self.livelock_after_s / 4)
-        while not done.wait(period_s):
-            if time.monotonic() - self._step_wall_s > self.livelock_after_s:
-                self._step_wall_s = time.monotonic()
-                self._interrupt_callback()
+            with _watchdog.lock:  # never interrupted once it has left the table
+                if outer is None:
+                    running_loops.pop(thread_id, None)
+                else:
+                    running_loops[thread_id] = outer
 
     def _interrupt_callback(self) -> None:
         message = str(self._livelock_error(f"a callback ran over {self.livelock_after_s:g} s without yielding"))
@@ -201,7 +254,12 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         # next iteration); this one also breaks a callback that would never let that iteration come.
         signal.signal(sig, self._on_signal)
 
+    def _write_to_self(self):
+        self._woken = True  # poll the real selector at the next clock advance, not 64 later
+        super()._write_to_self()
+
     def _on_signal(self, signum, frame) -> None:
+        self._woken = True
         busy_s = time.monotonic() - self._step_wall_s
         if busy_s > _SIGNAL_BUSY_S:
             self._step_wall_s = time.monotonic()
@@ -229,6 +287,42 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         now_s = self._virtual_now_s
         if scheduled and scheduled[0]._when <= now_s and now_s + self._clock_resolution <= scheduled[0]._when:
             self._virtual_now_s = math.nextafter(now_s, math.inf)
+
+
+class _Watchdog:
+    """One thread per process watches every virtual loop running in it (not a thread per run):
+    a callback that never returns cannot be seen from inside its loop, so ``LivelockError`` is
+    raised inside it from here (the loop's next iteration resets the stall)."""
+
+    def __init__(self):
+        self.lock = threading.Lock()
+        self._pid: int | None = None
+        self._wake = threading.Event()
+
+    def ensure(self, loop: "VirtualTimeLoop") -> None:
+        pid = os.getpid()
+        if self._pid != pid:  # the first loop here, or a forked child (the parent's thread did not come along)
+            self._pid = pid
+            self.lock = threading.Lock()
+            self._wake = threading.Event()
+            threading.Thread(target=self._watch, args=(pid, self._wake), name="hail-vloop-watchdog",
+                             daemon=True).start()
+        elif min(1.0, loop.livelock_after_s / 4) < 1.0:
+            self._wake.set()  # look again now: this loop wants a shorter period
+
+    def _watch(self, pid: int, wake: threading.Event) -> None:
+        while self._pid == pid:
+            period_s = min([1.0] + [min(1.0, lp.livelock_after_s / 4) for lp in list(running_loops.values())])
+            wake.wait(period_s)
+            wake.clear()
+            with self.lock:
+                for lp in list(running_loops.values()):
+                    if time.monotonic() - lp._step_wall_s > lp.livelock_after_s:
+                        lp._step_wall_s = time.monotonic()
+                        lp._interrupt_callback()
+
+
+_watchdog = _Watchdog()
 
 
 def new_virtual_loop(deadlock_grace_s: float = 0.25, livelock_after_s: float | None = None,
