@@ -641,8 +641,9 @@ def test_a_plain_cflib_script_flies_an_emulated_crazyflie(tmp_path):
             cf.high_level_commander.takeoff(1.0, 2.0)
             wait_for(lambda d: abs(d["stateEstimate.z"] - 1.0) < 0.02, 5)
             cf.high_level_commander.go_to(1.0, 0.5, 1.0, 0.0, 2.0)
-            took_s = wait_for(lambda d: abs(d["stateEstimate.x"] - 1.0) < 0.01 and abs(d["stateEstimate.y"] - 0.5) < 0.01, 5)
-            assert took_s == pytest.approx(2.0, abs=0.25)  # a go_to of duration d arrives at d
+            # the smooth polynomial is within a centimetre at 0.87 d, within 0.1 mm at 0.96 d
+            took_s = wait_for(lambda d: abs(d["stateEstimate.x"] - 1.0) < 1e-4 and abs(d["stateEstimate.y"] - 0.5) < 1e-4, 5)
+            assert took_s == pytest.approx(2.0, abs=0.15)  # a go_to of duration d arrives at d
             cf.high_level_commander.land(0.0, 2.0)
             wait_for(lambda d: d["stateEstimate.z"] < 0.02 and not d["supervisor.info"] & (1 << IS_FLYING), 8)
             block.stop()
