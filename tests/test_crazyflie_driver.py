@@ -213,6 +213,51 @@ async def test_emulated_mocap_feeds_each_vehicle_its_body_in_the_run_frame():
     assert udp_port_free(port)
 
 
+@pytest.mark.realtime
+async def test_a_real_mocap_system_is_read_through_the_motioncapture_package(monkeypatch):
+    """The package's interface (connect, waitForNextFrame, rigidBodies with position and rotation) stood
+    in for by a module of our own: frames on the package's thread reach the vehicle on the loop."""
+    import sys
+    import types
+    from hail_drivers.crazyflie.mocap import MotionCaptureSource
+
+    class Body:
+        def __init__(self, x):
+            self.position = (x, 0.0, 1.0)
+            self.rotation = types.SimpleNamespace(x=0.0, y=0.0, z=0.0, w=1.0)
+
+    class System:
+        def __init__(self):
+            self.rigidBodies = {"cf1": Body(1.0), "cf2": Body(2.0)}
+
+        def waitForNextFrame(self):
+            time.sleep(0.01)
+
+    opened = []
+    fake = types.ModuleType("motioncapture")
+    fake.connect = lambda system, options: opened.append((system, options)) or System()
+    monkeypatch.setitem(sys.modules, "motioncapture", fake)
+    options = MocapOptions(system="vicon", host="10.0.0.5", transform={"yaw_deg": 90})
+    source = MotionCaptureSource(options)
+    got = []
+    sender = ExtposSender(source, options, "cf2", lambda p, q: got.append((threading.current_thread(), p, q)))
+    sender.start()
+    await source.start()
+    try:
+        for _ in range(200):
+            if len(got) >= 3:
+                break
+            await asyncio.sleep(0.01)
+    finally:
+        sender.stop()
+        await source.aclose()
+    assert opened == [("vicon", {"hostname": "10.0.0.5"})]
+    thread, p, q = got[0]
+    assert thread is threading.main_thread()  # delivered on the loop's thread
+    assert p.x == pytest.approx(0.0, abs=1e-9) and p.y == pytest.approx(2.0) and p.z == 1.0  # rotated 90 degrees
+    assert q == pytest.approx((0.0, 0.0, math.sqrt(0.5), math.sqrt(0.5)))
+
+
 def test_a_real_mocap_system_without_the_package_says_what_to_install():
     from hail.errors import DriverError
     from hail_drivers.crazyflie.mocap import make_source
@@ -510,7 +555,7 @@ async def test_a_dropped_link_is_link_lost_within_the_link_timeout_plus_one_tele
                 await vehicle.goto(Vec3(1, 0, 1), 0.5)
         finally:
             await vehicle.close()
-    assert err.value.reason in (Reason.LINK_LOST, Reason.NOT_READY)
+    assert err.value.reason is Reason.LINK_LOST, err.value
     assert not lost.link_ok
     # the first sample saying so came within link_timeout_s plus one telemetry period (and the watchdog's tick)
     assert lost.time_s - last_good_s <= link_timeout_s + 1 / rate_hz + link_timeout_s / 4 + 0.05
