@@ -251,13 +251,22 @@ def test_a_high_level_command_after_setpoints_is_ignored_until_notify_setpoint_s
 def test_notify_setpoint_stop_without_a_high_level_command_cuts_the_motors():
     v = _flying()
     v.setpoint_velocity(3.0, Vec3(0.0, 0.0, 0.0), 0.0)
-    v.notify_setpoint_stop(3.1, 200)
-    v.advance(3.25)
-    assert v.motors_on  # the last setpoint stays valid for remain_valid_ms
-    v.advance(3.31)
-    assert not v.motors_on  # then the stopped high-level commander commands motors off
+    v.notify_setpoint_stop(3.1, 200)  # current firmware ignores remain_valid_ms
+    v.advance(3.105)
+    assert v.motors_on
+    v.advance(3.111)
+    assert not v.motors_on  # the stopped high-level commander's next step: motors off
     v.advance(4.0)
     assert not v.flight.in_air
+    legacy = Vehicle(Vec3(), 0.0, legacy_notify_stop=True)
+    legacy.request_arming(0.0, True)
+    legacy.takeoff(0.0, 1.0, None, 1.0)
+    legacy.setpoint_velocity(3.0, Vec3(0.0, 0.0, 0.0), 0.0)
+    legacy.notify_setpoint_stop(3.1, 200)
+    legacy.advance(3.25)
+    assert legacy.motors_on  # older firmware: the last setpoint stays valid for remain_valid_ms
+    legacy.advance(3.31)
+    assert not legacy.motors_on
 
 
 def test_the_commander_watchdog_levels_out_then_locks():

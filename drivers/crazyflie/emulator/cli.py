@@ -70,6 +70,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="speed limit of position setpoints, m/s (posCtlPid.xVelMax; default 1)")
     p.add_argument("--z-vel-max", type=float, default=1.0,
                    help="vertical speed limit of position and hover setpoints, m/s (default 1)")
+    p.add_argument("--legacy-notify-stop", action="store_true",
+                   help="keep the last low-level setpoint valid for notify-setpoint-stop's remain_valid_ms, as "
+                        "firmware before 2023 did; current firmware ignores it and the stopped high-level "
+                        "commander cuts the motors at its next step unless a high-level command came")
     p.add_argument("--mocap-port", type=int, default=None, metavar="M",
                    help="stream every Crazyflie's true pose as an emulated motion-capture system (JSON over "
                         "UDP to 127.0.0.1:M); each Crazyflie then knows its position only from the external "
@@ -120,7 +124,8 @@ def configs(args) -> list[NodeConfig]:
             start = Vec3(i * args.spacing, 0.0, 0.0)
         out.append(NodeConfig(index=i, port=args.base_port + i, start=start, faults=faults, seed=args.seed,
                               auto_arm=args.auto_arm, mocap_only=args.mocap_port is not None,
-                              battery_drain_per_s=args.battery_drain, limits=limits))
+                              battery_drain_per_s=args.battery_drain, limits=limits,
+                              legacy_notify_stop=args.legacy_notify_stop))
     return out
 
 

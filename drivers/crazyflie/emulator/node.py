@@ -55,6 +55,7 @@ class NodeConfig:
     mocap_only: bool = False
     battery_drain_per_s: float = 1.0 / 420
     limits: Limits = field(default_factory=Limits)
+    legacy_notify_stop: bool = False
 
     @property
     def name(self) -> str:
@@ -69,6 +70,7 @@ class CrazyflieNode:
         t = clock()
         self.vehicle = Vehicle(cfg.start, t, auto_arm=cfg.auto_arm, mocap_only=cfg.mocap_only,
                                battery_drain_per_s=cfg.battery_drain_per_s, limits=cfg.limits,
+                               legacy_notify_stop=cfg.legacy_notify_stop,
                                on_event=self._event)
         self.high_level = commander.HighLevel(self.vehicle)
         self.params = catalog.param_table(

@@ -8,8 +8,10 @@ flies it and what happens when a source goes quiet:
   takes the CRTP priority and stops the high-level commander. From then on high-level
   commands are planned and answered (0) but not flown, until ``notify_setpoint_stop``
   relaxes the priority. After that, the high-level commander flies again: a go_to starts
-  from the current state; a stopped high-level commander commands motors off, which
-  takes effect once the last low-level setpoint's ``remain_valid_ms`` has run out.
+  from the current state; a stopped high-level commander commands motors off at its next
+  step (10 ms: current firmware ignores ``remain_valid_ms``, "an artifact of the old
+  pull-based high-level commander"; ``legacy_notify_stop`` honours it, as firmware before
+  that change kept the last setpoint valid that long).
 - Commander watchdog (supervisor.c): a low-level setpoint older than 0.5 s levels the
   vehicle out (it keeps its height and coasts horizontally); older than 2 s it locks.
 - High-level commander (planner.c): takeoff only from the stopped state (else answers 1),
@@ -42,6 +44,7 @@ from .supervisor import Supervisor
 GRAVITY_M_S2 = 9.81
 LEVEL_OUT_S = 0.5  # COMMANDER_WDT_TIMEOUT_STABILIZE
 SHUTDOWN_S = 2.0  # COMMANDER_WDT_TIMEOUT_SHUTDOWN
+HL_STEP_S = 0.01  # RATE_HL_COMMANDER: 100 Hz
 FULL_VOLTS, EMPTY_VOLTS, LOW_VOLTS = 4.2, 3.0, 3.2
 _STILL = Vec3()
 
@@ -85,11 +88,12 @@ class Limits:
 class Vehicle:
     def __init__(self, start: Vec3, t_s: float = 0.0, *, auto_arm: bool = False, mocap_only: bool = False,
                  battery_drain_per_s: float = 1.0 / 420, limits: Limits = Limits(),
-                 on_event: Callable[[str], None] | None = None):
+                 legacy_notify_stop: bool = False, on_event: Callable[[str], None] | None = None):
         self.flight = Flight.placed(start, t_s)
         self.supervisor = Supervisor(auto_arm=auto_arm)
         self.estimate = Estimate(mocap_only, self.flight.position_at(t_s))
         self.limits = limits
+        self.legacy_notify_stop = legacy_notify_stop
         self.yaw = YawTrack(t_s, 0.0, 0.0)
         self.battery_drain_per_s = battery_drain_per_s
         self.air_time_s = 0.0
@@ -399,7 +403,8 @@ class Vehicle:
         if self.source != SRC_LOW:
             return
         self.source = SRC_RELAXED
-        self.relaxed_until_s = t_s + max(0, remain_valid_ms) / 1000.0
+        hold_s = max(0, remain_valid_ms) / 1000.0 if self.legacy_notify_stop else HL_STEP_S
+        self.relaxed_until_s = t_s + hold_s
         self.advance(t_s)
 
     # -- localization --------------------------------------------------------------------
