@@ -72,7 +72,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="vertical speed limit of position and hover setpoints, m/s (default 1)")
     p.add_argument("--legacy-notify-stop", action="store_true",
                    help="keep the last low-level setpoint valid for notify-setpoint-stop's remain_valid_ms, as "
-                        "firmware before 2023 did; current firmware ignores it and the stopped high-level "
+                        "older firmware did; current firmware ignores it and the stopped high-level "
                         "commander cuts the motors at its next step unless a high-level command came")
     p.add_argument("--mocap-port", type=int, default=None, metavar="M",
                    help="stream every Crazyflie's true pose as an emulated motion-capture system (JSON over "
