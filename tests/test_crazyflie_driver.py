@@ -636,7 +636,8 @@ async def test_the_stigmergy_example_runs_unchanged_on_two_emulated_crazyflies(t
     import yaml
     from hail import parse_config, run_async
     from crazyflie_harness import Emulator
-    starts = [",".join(map(str, v["start"])) for v in yaml.safe_load((EXAMPLES / "stigmergy.yaml").read_text())["vehicles"]]
+    vehicles = yaml.safe_load((EXAMPLES / "stigmergy.yaml").read_text())["vehicles"]
+    starts = [",".join(map(str, v["start"])) for v in vehicles]
     with Emulator(["--start", starts[0], "--start", starts[1]], count=2) as emu:
         cfg = parse_config(_stigmergy_on_crazyflies(emu.base_port, 25.0, tmp_path))
         result = await run_async(cfg, stop_on_signals=False)
@@ -687,7 +688,8 @@ def test_a_plain_cflib_script_flies_an_emulated_crazyflie(tmp_path):
             wait_for(lambda d: abs(d["stateEstimate.z"] - 1.0) < 0.02, 5)
             cf.high_level_commander.go_to(1.0, 0.5, 1.0, 0.0, 2.0)
             # the smooth polynomial is within a centimetre at 0.87 d, within 0.1 mm at 0.96 d
-            took_s = wait_for(lambda d: abs(d["stateEstimate.x"] - 1.0) < 1e-4 and abs(d["stateEstimate.y"] - 0.5) < 1e-4, 5)
+            took_s = wait_for(lambda d: abs(d["stateEstimate.x"] - 1.0) < 1e-4
+                              and abs(d["stateEstimate.y"] - 0.5) < 1e-4, 5)
             assert took_s == pytest.approx(2.0, abs=0.15)  # a go_to of duration d arrives at d
             cf.high_level_commander.land(0.0, 2.0)
             wait_for(lambda d: d["stateEstimate.z"] < 0.02 and not d["supervisor.info"] & (1 << IS_FLYING), 8)
@@ -716,6 +718,9 @@ async def test_what_the_firmware_would_ignore_is_refused_in_its_words(tmp_path):
             with pytest.raises(CommandRejected) as err:
                 await driver.takeoff(1.5)  # the planner takes off only when stopped: its answer, its words
             assert err.value.reason is Reason.VEHICLE_REJECTED and "unless it is stopped" in str(err.value)
+            await driver.land()
+            await driver.land()  # the planner answers 1 while it lands: landing is what was asked, accepted
+            assert driver.feed.in_air  # no emergency stop: it is landing
         finally:
             await driver.close()
 

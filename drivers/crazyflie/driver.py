@@ -20,7 +20,6 @@ from typing import AsyncIterator
 
 from pydantic import BaseModel, ConfigDict, Field
 
-from hail import clock
 from hail.driver import Driver, RunContext, VehicleSpec
 from hail.driver_kit import LinkGuard, TelemetryQueue
 from hail.errors import CommandRejected, DriverError, HailError, LinkError, Reason
@@ -110,7 +109,10 @@ class CrazyflieDriver(Driver):
         self.feed = Feed(self.opts.link_timeout_s, self._samples.put, self._on_link, self._position_ok)
         try:
             if self.opts.mocap is not None:
-                await asyncio.wait_for(self._start_mocap(), timeout_s)
+                try:
+                    await asyncio.wait_for(self._start_mocap(), timeout_s)
+                except asyncio.TimeoutError:
+                    raise LinkError(f"{self.uri}: motion capture did not open within {timeout_s:g} s") from None
             await bridge.open(max(0.0, deadline_s - loop.time()), timeout_s)
             period = period_ms(self.opts.telemetry_rate_hz)
             for name, variables in ((POSE_BLOCK, POSE_VARIABLES), (STATUS_BLOCK, STATUS_VARIABLES)):
@@ -121,12 +123,10 @@ class CrazyflieDriver(Driver):
                 if self.feed.errors:
                     raise LinkError(f"{self.uri}: {'; '.join(self.feed.errors)}")
                 if loop.time() >= deadline_s:
-                    raise LinkError(f"{self.uri}: connected, but no {'position' if self.feed.supervisor else 'supervisor state'} "
-                                    f"from its log blocks within {timeout_s:g} s")
+                    missing = "position" if self.feed.supervisor else "supervisor state"
+                    raise LinkError(f"{self.uri}: connected, but no {missing} from its log blocks "
+                                    f"within {timeout_s:g} s")
                 await asyncio.sleep(POLL_S)
-        except asyncio.TimeoutError:
-            await self._teardown()
-            raise LinkError(f"{self.uri}: motion capture did not open within {timeout_s:g} s") from None
         except HailError:
             await self._teardown()
             raise
@@ -237,8 +237,12 @@ class CrazyflieDriver(Driver):
             finally:
                 if self._hl_waiters.get(cmd) is waiter:
                     del self._hl_waiters[cmd]
-            if ret == 0 or (ret == 1 and cmd == HL_TAKEOFF_2 and attempt > 1):
-                return  # (a takeoff refused as "not stopped" after a resend: the first one took)
+            if ret == 0:
+                return
+            # The planner answers 1 to a takeoff unless it is stopped and to a land while it lands: after a
+            # resend that is the first copy having taken; and a land while landing is what was asked.
+            if ret == 1 and ((cmd == HL_TAKEOFF_2 and attempt > 1) or cmd == HL_LAND_2):
+                return
             raise hl_refusal(command, cmd, ret)
         raise LinkError(f"{self.vehicle_id}: {command}: no answer from the high-level commander "
                         f"after {HL_TRIES} tries")
@@ -286,7 +290,8 @@ class CrazyflieDriver(Driver):
                 success, answered_armed = self._arm_reply.result()
                 if not success:
                     sup = self.feed.supervisor
-                    raise rejected("arm", "the supervisor refused to arm" + (f" (state: {sup.words()})" if sup else ""))
+                    state = f" (state: {sup.words()})" if sup else ""
+                    raise rejected("arm", f"the supervisor refused to arm{state}")
             if not self.feed.connected:
                 raise LinkError(f"{self.vehicle_id}: arm: link lost")
             if loop.time() >= deadline_s:
@@ -314,7 +319,7 @@ class CrazyflieDriver(Driver):
             duration_s = max(MIN_VERTICAL_S, (z - self.opts.ground_z_m) / self.opts.land_speed_m_s)
             await self._high_level("land", HL_LAND_2, self.bridge.cf.high_level_commander.land,
                                    self.opts.ground_z_m, duration_s, 0, None)
-        except HailError as exc:
+        except LinkError as exc:  # it could not be sent (a refusal leaves the vehicle as it was)
             if self.opts.emergency_stop_on_land_failure and self.feed.in_air:
                 log.error("%s: land failed (%s): emergency stop", self.vehicle_id, exc)
                 self.bridge.submit(self.bridge.cf.supervisor.send_emergency_stop)
@@ -334,8 +339,8 @@ class CrazyflieDriver(Driver):
         await self._to_high_level("goto")
         duration_s = max(MIN_GOTO_S, self.feed.position.dist(target) / speed_m_s)
         # linear: a straight line at constant speed (the default polynomial peaks near twice the mean)
-        await self._high_level("goto", HL_GO_TO_2, self.bridge.cf.high_level_commander.go_to,
-                               target.x, target.y, target.z, math.radians(self.feed.yaw_deg), duration_s, False, True)
+        await self._high_level("goto", HL_GO_TO_2, self.bridge.cf.high_level_commander.go_to, target.x, target.y,
+                               target.z, math.radians(self.feed.yaw_deg), duration_s, False, True)
         self.feed.target = target
 
     async def set_velocity(self, velocity: Vec3) -> None:
@@ -353,8 +358,8 @@ class CrazyflieDriver(Driver):
         try:
             await asyncio.wait_for(asyncio.wrap_future(future), self.opts.command_timeout_s)
         except asyncio.TimeoutError:
-            raise LinkError(f"{self.vehicle_id}: set_velocity: not sent within {self.opts.command_timeout_s:g} s") \
-                from None
+            raise LinkError(f"{self.vehicle_id}: set_velocity: not sent within "
+                            f"{self.opts.command_timeout_s:g} s") from None
         except HailError:
             raise
         except Exception as exc:
