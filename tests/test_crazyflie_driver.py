@@ -718,9 +718,12 @@ async def test_what_the_firmware_would_ignore_is_refused_in_its_words(tmp_path):
             with pytest.raises(CommandRejected) as err:
                 await driver.takeoff(1.5)  # the planner takes off only when stopped: its answer, its words
             assert err.value.reason is Reason.VEHICLE_REJECTED and "unless it is stopped" in str(err.value)
+            while not (driver.feed.in_air and driver.feed.position.z > 0.95):
+                await asyncio.sleep(0.05)
             await driver.land()
             await driver.land()  # the planner answers 1 while it lands: landing is what was asked, accepted
-            assert driver.feed.in_air  # no emergency stop: it is landing
+            await asyncio.sleep(0.2)
+            assert driver.feed.in_air and driver.feed.position.z > 0.5  # no emergency stop: it is landing
         finally:
             await driver.close()
 
