@@ -88,6 +88,13 @@ class Geofence:
             edges.append((x1, y1, dx, dy, 1e-9 * max(1.0, math.hypot(dx, dy))))
         return tuple(edges)
 
+    @functools.cached_property
+    def _edge_vectors(self) -> tuple:
+        """(x1, y1, x2 - x1, y2 - y1) per edge, in order (what ``exit_time_s`` intersects with)."""
+        poly, n = self.polygon, len(self.polygon)
+        return tuple((poly[i][0], poly[i][1], poly[(i + 1) % n][0] - poly[i][0], poly[(i + 1) % n][1] - poly[i][1])
+                     for i in range(n))
+
     def contains(self, p) -> bool:
         if not self.altitude_min_m <= p[2] <= self.altitude_max_m:
             return False
@@ -165,10 +172,7 @@ class Geofence:
             t_exit = (self.altitude_min_m - p[2]) / v[2]
         if v[0] or v[1]:
             t_xy = math.inf
-            n = len(self.polygon)
-            for i in range(n):
-                (x1, y1), (x2, y2) = self.polygon[i], self.polygon[(i + 1) % n]
-                ex, ey = x2 - x1, y2 - y1
+            for x1, y1, ex, ey in self._edge_vectors:
                 denom = v[0] * ey - v[1] * ex
                 if denom == 0:
                     continue

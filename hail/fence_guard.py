@@ -13,8 +13,11 @@ import asyncio
 import math
 from typing import Any
 
-from .model.kinematics import plan_velocity
+from . import clock
+from .model.kinematics import Segment, plan_velocity
 from .types import Vec3
+
+_STILL = Vec3()
 
 LEAD_S = 0.2  # hold this long before the last safe instant (timer and telemetry latency)
 RAMP_SAMPLES = 32  # braking paths checked along a speed ramp
@@ -38,8 +41,17 @@ def stop_point(p: Vec3, v: Vec3, accel: float | None) -> Vec3:
 def last_safe_hold_s(fence, p0: Vec3, v0: Vec3, v1: Vec3, accel: float | None) -> float:
     """Seconds from now until the latest instant a hold still stops inside ``fence`` (inf: never
     needed; 0: hold now), for a vehicle at ``p0`` moving at ``v0`` commanded to ``v1``."""
+    if accel is None:
+        # An instant change of velocity: no ramp, so the whole answer is how long the straight line at
+        # v1 stays inside (exactly what the general path below computes for this motion, without it).
+        p, v = Segment(0.0, Vec3(*p0), Vec3(*v1), _STILL).state_at(0.0)
+        if not fence.contains_path(p, p):
+            return 0.0
+        if v1.norm() == 0:
+            return math.inf
+        return 0.0 + fence.exit_time_s(p, v1)
     motion = plan_velocity(0.0, p0, v0, v1, accel)
-    ramp_s = motion.end_time_s  # 0 without an acceleration limit
+    ramp_s = motion.end_time_s
 
     def safe(t_s: float) -> bool:
         p, v = motion.state_at(t_s)
@@ -74,11 +86,17 @@ class FenceGuard:
         fence = v.bounds.geofence
         if fence is None or velocity.norm() == 0:
             return
-        # Dead-reckon from the last sample: periodic telemetry can be up to a period old.
-        s = v.state
-        here = s.position + s.velocity.scale(s.age_s) if s.age_s > 0 else s.position
-        accel = accel_m_s2(v.driver, max(s.velocity.norm(), velocity.norm()))
-        safe_s = last_safe_hold_s(fence, here, s.velocity, velocity, accel)
+        # Dead-reckon from the last sample: periodic telemetry can be up to a period old. (The sample's
+        # own fields, as ``v.state`` would report them, without building a State per command.)
+        tel = v._telemetry_now()
+        if tel is None:
+            s = v.state
+            position, vel, age_s = s.position, s.velocity, s.age_s
+        else:
+            position, vel, age_s = tel.position, tel.velocity, clock.now() - tel.time_s
+        here = position + vel.scale(age_s) if age_s > 0 else position
+        accel = accel_m_s2(v.driver, max(vel.norm(), velocity.norm()))
+        safe_s = last_safe_hold_s(fence, here, vel, velocity, accel)
         if math.isfinite(safe_s):
             self._timer = asyncio.get_running_loop().call_later(max(0.0, safe_s - LEAD_S), self._fire)
 
