@@ -38,7 +38,7 @@ MIN_VERTICAL_S = 1.0  # the shortest takeoff or landing
 POLL_S = 0.02
 # The high-level commander answers each command; a command or answer lost on the way is sent again
 # (a takeoff or an absolute go_to or land sent twice does what it did once).
-HL_ANSWER_S = 0.3
+HL_ANSWER_S = 0.3  # at least; three round trips on a slower link
 HL_TRIES = 5
 NOTIFY_COPIES = 3
 
@@ -222,6 +222,12 @@ class CrazyflieDriver(Driver):
         if waiter is not None and not waiter.done():
             waiter.set_result(ret)
 
+    def _answer_wait_s(self) -> float:
+        """How long to wait for an answer before sending again: a few measured round trips, if known."""
+        link = self.bridge.link_stats()
+        srtt_s = link.rtt.srtt_s if link is not None else None
+        return HL_ANSWER_S if srtt_s is None else max(HL_ANSWER_S, 3 * srtt_s)
+
     async def _high_level(self, command: str, cmd: int, fn, *args) -> None:
         """A high-level command, sent until the firmware answers; its refusal in the firmware's words."""
         loop = asyncio.get_running_loop()
@@ -229,7 +235,7 @@ class CrazyflieDriver(Driver):
             waiter = self._hl_waiters[cmd] = loop.create_future()
             try:
                 await self._call(command, fn, *args)
-                ret = await asyncio.wait_for(waiter, HL_ANSWER_S)
+                ret = await asyncio.wait_for(waiter, self._answer_wait_s())
             except asyncio.TimeoutError:
                 if not self.feed.connected:
                     raise LinkError(f"{self.vehicle_id}: {command}: link lost") from None
