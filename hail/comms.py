@@ -21,6 +21,7 @@ import asyncio
 import itertools
 import math
 from abc import ABC, abstractmethod
+from collections import deque
 from dataclasses import dataclass
 from typing import Any, Callable, Protocol
 
@@ -156,6 +157,62 @@ class Medium(ABC):
         """Carry one message from ``sender``; the message, or None when ``to`` did not hear it."""
 
 
+class _Mailbox:
+    """A radio's inbox: ``asyncio.Queue``'s order and wake-ups (the first waiting reader is woken by
+    each message, on the loop's next iteration), without its task accounting and put-side waiting,
+    which an unbounded inbox never needs."""
+
+    __slots__ = ("_items", "_getters", "_loop")
+
+    def __init__(self):
+        self._items: deque = deque()
+        self._getters: deque[asyncio.Future] = deque()
+        self._loop: asyncio.AbstractEventLoop | None = None
+
+    def empty(self) -> bool:
+        return not self._items
+
+    def qsize(self) -> int:
+        return len(self._items)
+
+    def put_nowait(self, item) -> None:
+        self._items.append(item)
+        self._wake_next()
+
+    def get_nowait(self):
+        if not self._items:
+            raise asyncio.QueueEmpty
+        return self._items.popleft()
+
+    async def get(self):
+        while not self._items:
+            loop = self._loop
+            if loop is None:
+                loop = self._loop = asyncio.get_running_loop()
+            getter = loop.create_future()
+            self._getters.append(getter)
+            try:
+                await getter
+            except BaseException:
+                getter.cancel()
+                try:
+                    self._getters.remove(getter)
+                except ValueError:
+                    pass
+                if self._items and not getter.cancelled():  # the message it was woken for goes to the next reader
+                    self._wake_next()
+                raise
+        return self._items.popleft()
+
+    def _wake_next(self) -> None:
+        getters = self._getters
+        while getters:
+            getter = getters.popleft()
+            if not getter.done():
+                getter.set_result(None)
+                break
+
+
 class Radio:
     """One node's radio. Created by ``Medium.attach``; the only thing a node program holds."""
 
@@ -164,7 +221,7 @@ class Radio:
         self.id = node_id
         self.position = position
         self.ground = ground
-        self._inbox: asyncio.Queue[Message] = asyncio.Queue()
+        self._inbox = _Mailbox()
         self._waiting: dict[int, asyncio.Future] = {}
 
     @property

@@ -49,6 +49,22 @@ def _no_events(kind: str, record: dict) -> None:
     pass
 
 
+_STATE_FIELDS = tuple(State.__dataclass_fields__)
+
+
+def _state_init(*values) -> State:
+    """``State(*values)`` without the frozen dataclass's field-by-field ``__setattr__`` (half its cost;
+    a State is built for every sample someone follows). The same object: ``State`` has no slots and
+    no ``__post_init__``; if it ever gets either, its own constructor is used."""
+    state = object.__new__(State)
+    object.__setattr__(state, "__dict__", dict(zip(_STATE_FIELDS, values)))
+    return state
+
+
+if hasattr(State, "__slots__") or hasattr(State, "__post_init__"):
+    _state_init = State  # noqa: F811
+
+
 def _expire(fut: asyncio.Future, expired: list) -> None:
     expired.append(True)
     if not fut.done():
@@ -145,7 +161,7 @@ class Vehicle:
                          self.frame)
         age_s = now_s - tel.time_s
         reason, detail = readiness(tel, age_s, self.max_telemetry_age_s)
-        return State(
+        return _state_init(
             self.id, now_s, tel.position, tel.velocity, tel.yaw_deg, tel.armed, tel.in_air, tel.connected,
             tel.position_known, tel.battery_fraction, tel.mode, autonomy, reason is None, detail,
             self.target, reason is not Reason.LINK_LOST, age_s, self.frame,
