@@ -107,6 +107,7 @@ class Vehicle:
         self._watchdog: asyncio.TimerHandle | None = None
         self._samples = False  # does the driver compute exact state on demand?
         self._state_cache: tuple | None = None  # (telemetry, time, target, autonomy, State)
+        self._readiness_cache: tuple | None = None  # (telemetry, time, max age, verdict)
         self.counts = {"accepted": 0, "rejected": 0, "cancelled": 0}
         self.last_motion: str | None = None  # the latest motion command that reached the driver
         self.last_motion_args: dict = {}  # and its arguments (a takeoff's altitude_m)
@@ -160,7 +161,7 @@ class Vehicle:
                          False, None, "", autonomy, False, "no telemetry received", self.target, False, math.inf,
                          self.frame)
         age_s = now_s - tel.time_s
-        reason, detail = readiness(tel, age_s, self.max_telemetry_age_s)
+        reason, detail = self._readiness_of(tel, now_s)
         return _state_init(
             self.id, now_s, tel.position, tel.velocity, tel.yaw_deg, tel.armed, tel.in_air, tel.connected,
             tel.position_known, tel.battery_fraction, tel.mode, autonomy, reason is None, detail,
@@ -204,8 +205,20 @@ class Vehicle:
 
     def readiness(self) -> tuple[Reason | None, str]:
         tel = self._telemetry_now()
-        age_s = clock.now() - tel.time_s if tel is not None else math.inf
-        return readiness(tel, age_s, self.max_telemetry_age_s)
+        if tel is None:
+            return readiness(None, math.inf, self.max_telemetry_age_s)
+        return self._readiness_of(tel, clock.now())
+
+    def _readiness_of(self, tel: Telemetry, now_s: float) -> tuple[Reason | None, str]:
+        """``gate.readiness`` of ``tel`` at ``now_s``, computed once per sample and instant (the
+        gate, the state and the command checks all ask for it, several times a command)."""
+        c = self._readiness_cache
+        max_age_s = self.max_telemetry_age_s
+        if c is not None and c[0] is tel and c[1] == now_s and c[2] == max_age_s:
+            return c[3]
+        verdict = readiness(tel, now_s - tel.time_s, max_age_s)
+        self._readiness_cache = (tel, now_s, max_age_s, verdict)
+        return verdict
 
     @property
     def ready(self) -> bool:
@@ -246,7 +259,7 @@ class Vehicle:
                 self.max_telemetry_age_s * 1.001, self._check_readiness
             )
         if self.gate.on:
-            self._judge(*readiness(tel, clock.now() - tel.time_s, self.max_telemetry_age_s))
+            self._judge(*self._readiness_of(tel, clock.now()))
         if self.safety_monitor is not None:
             self.safety_monitor.on_sample(tel)
 
