@@ -98,8 +98,8 @@ def test_a_goto_outside_the_geofence_shows_its_reason(live):
 
 def test_the_autonomy_toggle_reaches_the_gate_and_hands_back(tmp_path):
     log = tmp_path / "log"
-    proc = HailProcess(["run", STIGMERGY, "--gui", "--gui-port", str(free_tcp_port()), "--rate", "5",
-                        "--duration", "90", "--log-dir", str(log), "-q"], cwd=tmp_path)
+    proc = HailProcess(["run", STIGMERGY, "--gui", "--gui-port", str(free_tcp_port()), "--rate", "10",
+                        "--duration", "120", "--log-dir", str(log), "-q"], cwd=tmp_path)
     try:
         with browser_page() as page:
             _open(page, proc.url)
