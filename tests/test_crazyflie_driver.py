@@ -447,7 +447,7 @@ async def test_a_connect_to_a_silent_port_fails_within_its_timeout_naming_the_ur
             echo.close()
     assert uri in str(err.value)
     if peer == "nothing":
-        assert "no answer" in str(err.value) and "1 s" in str(err.value)
+        assert "no answer" in str(err.value) and "1 s" in str(err.value) and "nothing listens" in str(err.value)
         assert took_s < 1.0 + 1.0  # the timeout plus closing cflib's threads
     else:
         assert "wrong protocol version" in str(err.value) and "not as a Crazyflie" in str(err.value)

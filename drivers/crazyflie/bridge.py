@@ -183,8 +183,11 @@ class CflibBridge:
         try:
             await asyncio.wait_for(asyncio.shield(self._opened), max(0.0, deadline_s - loop.time()))
         except asyncio.TimeoutError:
-            raise connect_failure(self.uri.uri, connect_timeout_s or timeout_s, self.stage,
-                                  self.protocol_version) from None
+            error = connect_failure(self.uri.uri, connect_timeout_s or timeout_s, self.stage, self.protocol_version)
+            link = self.link_stats()
+            if self.stage == "requested" and link is not None and link.refused:
+                error = LinkError(f"{error} (port unreachable: nothing listens on it)")
+            raise error from None
 
     async def add_log_block(self, name: str, period_ms: int, variables: list[tuple[str, str]],
                             on_data: Callable[[str, int, dict], None],
