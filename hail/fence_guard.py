@@ -14,6 +14,7 @@ import math
 from typing import Any
 
 from . import clock
+from .bounds import Geofence
 from .model.kinematics import Segment, plan_velocity
 from .types import Vec3
 
@@ -38,6 +39,50 @@ def stop_point(p: Vec3, v: Vec3, accel: float | None) -> Vec3:
     return p + v.scale(v.norm() / (2 * accel))
 
 
+def _ramp_check(fence, motion, accel: float):
+    """``safe(t)``: the path from where ``motion`` is at t to where a hold would stop stays inside.
+
+    Sampled 32 times per velocity command: for a convex ``Geofence`` the same arithmetic inline (the
+    segment's state, the stop point, ``contains`` of both ends, which is all ``contains_path`` does for
+    a convex fence), without a Vec3 or a call per step."""
+    def safe(t_s: float) -> bool:
+        p, v = motion.state_at(t_s)
+        return fence.contains_path(p, stop_point(p, v, accel))
+
+    cls = type(fence)
+    if not (cls.contains is Geofence.contains and cls.contains_path is Geofence.contains_path):
+        return safe
+    edges = fence._convex_edges
+    if edges is None:
+        return safe
+    lo_m, hi_m = fence.altitude_min_m, fence.altitude_max_m
+    two_a = 2 * accel
+    hypot = math.hypot
+
+    def inside(x: float, y: float, z: float) -> bool:
+        if not lo_m <= z <= hi_m:
+            return False
+        for x1, y1, dx, dy, tol in edges:
+            if dx * (y - y1) - dy * (x - x1) < -tol:
+                return False
+        return True
+
+    def safe_convex(t_s: float) -> bool:
+        seg = motion._segment(t_s, left=False)
+        if t_s >= seg.t1_s:  # past a finite last segment (not in a velocity plan): the general way
+            return safe(t_s)
+        t0_s = seg.t0_s
+        dt = min(max(t_s, t0_s), seg.t1_s) - t0_s
+        (px, py, pz), (vx, vy, vz), (ax, ay, az) = seg.p0, seg.v0, seg.a
+        h = 0.5 * dt * dt
+        x, y, z = px + vx * dt + ax * h, py + vy * dt + ay * h, pz + vz * dt + az * h
+        wx, wy, wz = vx + ax * dt, vy + ay * dt, vz + az * dt
+        k = hypot(wx, wy, wz) / two_a
+        return inside(x, y, z) and inside(x + wx * k, y + wy * k, z + wz * k)
+
+    return safe_convex
+
+
 def last_safe_hold_s(fence, p0: Vec3, v0: Vec3, v1: Vec3, accel: float | None) -> float:
     """Seconds from now until the latest instant a hold still stops inside ``fence`` (inf: never
     needed; 0: hold now), for a vehicle at ``p0`` moving at ``v0`` commanded to ``v1``."""
@@ -53,9 +98,7 @@ def last_safe_hold_s(fence, p0: Vec3, v0: Vec3, v1: Vec3, accel: float | None) -
     motion = plan_velocity(0.0, p0, v0, v1, accel)
     ramp_s = motion.end_time_s
 
-    def safe(t_s: float) -> bool:
-        p, v = motion.state_at(t_s)
-        return fence.contains_path(p, stop_point(p, v, accel))
+    safe = _ramp_check(fence, motion, accel)
 
     if not safe(0.0):
         return 0.0
