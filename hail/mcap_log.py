@@ -30,10 +30,11 @@ class McapLog:
         self._closed = False
         self._ctx = foxglove.Context()
         try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
             self._writer = foxglove.open_mcap(self.path, allow_overwrite=True, context=self._ctx)
         except Exception as exc:
-            raise ConfigError("run.log.dir", f"cannot write {self.path}: {exc}", str(folder),
-                              "a folder that can be written") from None
+            raise ConfigError("run.log.dir", f"cannot write the run log {str(self.path)[:200]!r}: {exc}",
+                              str(folder), "a folder that can be created and written, or --no-log") from None
         self.channels = FoxgloveChannels(self._ctx)
 
     def scene(self, scene: dict) -> None:
@@ -42,6 +43,13 @@ class McapLog:
             self._writer.write_metadata("hail", {"scene": json.dumps(scene)})
         except Exception as exc:
             self._fail(exc)
+
+    def flush(self) -> None:
+        if not self._closed:
+            try:
+                self._writer.flush()
+            except Exception as exc:
+                self._fail(exc)
 
     def write(self, kind: str, record: dict) -> None:
         if self._closed or self.error is not None or (kind == "state" and not self.log_states):

@@ -47,6 +47,9 @@ class RunLogReader:
     def __init__(self, folder: str | Path):
         self.folder = Path(folder)
         if not (self.folder / "states.jsonl").exists():
+            if (self.folder / "run.mcap").exists():
+                raise ConfigError("RUN_DIR", "replay reads the JSON-lines log; this run has only run.mcap",
+                                  str(folder), "open run.mcap in Foxglove, or log runs with format [jsonl, mcap]")
             if (self.folder / "states.csv").exists():
                 raise ConfigError("RUN_DIR", "replay reads JSON-lines logs; this one is CSV", str(folder),
                                   "a run logged with run.log.format: jsonl (the default)")
