@@ -132,8 +132,19 @@ class Gate:
         assert task is not None
         epoch = self.epoch
         self._pending.add(task)
+        canceller = self._canceller
         try:
-            result = await self._canceller.guard(command, awaitable)
+            # ``Canceller.guard`` inline (one coroutine less on every algorithm command)
+            try:
+                result = await awaitable
+            except asyncio.CancelledError:
+                why = canceller.claim(task)
+                if why is None:
+                    raise
+                raise CommandCancelled(why[1], command, why[0]) from None
+            if canceller._why and task in canceller._why:  # cancelled, but the awaitable swallowed it
+                del canceller._why[task]
+                task.uncancel()
         finally:
             self._pending.discard(task)
         if self.epoch != epoch:  # the gate closed while the call ran without suspending
