@@ -381,6 +381,7 @@ def _toc_item_requests(client: CfClient) -> int:
 
 @pytest.mark.slow
 def test_cflib_fully_connects_cold_then_warm_from_its_toc_cache(tmp_path):
+    params = catalog.param_table(Vehicle(Vec3()), 1, lambda g: None, lambda: None, lambda: None)
     with Emulator() as emu:
         cold = CfClient(emu.uri(), tmp_path)
         try:
@@ -389,14 +390,11 @@ def test_cflib_fully_connects_cold_then_warm_from_its_toc_cache(tmp_path):
             assert len(cf.log.toc.toc["stateEstimate"]) >= 7 and "info" in cf.log.toc.toc["supervisor"]
             assert int(cf.param.get_value("firmware.revision0")) == catalog.FIRMWARE_REVISION0
             assert int(cf.param.get_value("stabilizer.estimator")) == 2
-            n_entries = len(catalog.LOG_TOC) + len(catalog.param_table(Vehicle(Vec3()), 1, *[lambda *a: None] * 3).params)
-            assert _toc_item_requests(cold) == n_entries
+            assert _toc_item_requests(cold) == len(catalog.LOG_TOC) + len(params.params)  # every item, once
         finally:
             cold.close()
         cached = sorted(p.name for p in tmp_path.glob("*.json"))
-        assert cached == sorted(f"{crc:08X}.json" for crc in (catalog.LOG_TOC.crc, cold.cf.param.toc and
-                                                              catalog.param_table(Vehicle(Vec3()), 1,
-                                                                                  *[lambda *a: None] * 3).toc.crc))
+        assert cached == sorted(f"{crc:08X}.json" for crc in (catalog.LOG_TOC.crc, params.toc.crc))
         warm = CfClient(emu.uri(), tmp_path)
         try:
             assert _toc_item_requests(warm) == 0  # both TOCs came from the cache
