@@ -377,9 +377,11 @@ async def check_driver(
         await bounded("land", vehicle.land())
         await vehicle.wait_until(lambda s: not s.in_air, step_timeout_s * 2)
         took_s = clock.now() - t0_s
-        z = (await watch(vehicle, 1.0)).median_position().z
-        measured(name, f"on the ground {took_s:.1f} s after the land command, at median z={z:.2f} m "
-                       f"(started at z={start.z:.2f} m)")
+        # settled first: an estimate may lag the touchdown the vehicle reports
+        w, settle_s = await settled("after touching down")
+        z = w.median_position().z
+        measured(name, f"on the ground {took_s:.1f} s after the land command, settled {settle_s:.1f} s later at "
+                       f"median z={z:.2f} m (started at z={start.z:.2f} m)")
         _expect(abs(z - start.z) <= vertical_change_m, f"landed at z={z:.2f} m, it started at z={start.z:.2f} m")
 
     async def ground_contact(name):
@@ -410,11 +412,12 @@ async def check_driver(
                 raise _Failed(f"still in the air at z={z:.2f} m, {step_timeout_s:g} s after it "
                               "should have reached the ground")
             await clock.sleep(POLL_S)
-        w = await watch(vehicle, 1.0)  # and stays there
+        # and stays there, once settled (an estimate may lag the touchdown the vehicle reports)
+        w, settle_s = await settled("on the ground")
         s = vehicle.state
-        z, vz = w.median_position().z, median(abs(x.velocity.z) for x in w.samples) if len(w) else 0.0
-        measured(name, f"{armed}; {climbed}; on the ground at median z={z:.2f} m (ground z={ground_z:.2f} m), "
-                       f"median vertical speed {vz:.2f} m/s")
+        z, vz = w.median_position().z, median(abs(x.velocity.z) for x in w.samples)
+        measured(name, f"{armed}; {climbed}; on the ground, settled {settle_s:.1f} s after touching it, at median "
+                       f"z={z:.2f} m (ground z={ground_z:.2f} m), median vertical speed {vz:.2f} m/s")
         _expect(not s.in_air, "in the air again after touching the ground")
         _expect(abs(z - ground_z) <= vertical_change_m,
                 f"on the ground at z={z:.2f} m, the ground is at z={ground_z:.2f} m")
