@@ -25,6 +25,9 @@ from .results import MIN_PROTOCOL_VERSION, connect_failure, wrong_protocol
 from .uri import CrazyflieUri
 
 log = logging.getLogger(__name__)
+# cflib logs its warnings (a log packet for a block just deleted, a missing dongle) through logging: seen
+# where the application configures logging, never printed by Python's last-resort handler mid-run.
+logging.getLogger("cflib").addHandler(logging.NullHandler())
 
 CLOSE_TIMEOUT_S = 5.0  # close_link joins cflib's threads (about 1 s each at worst)
 MAGIC = b"Bitcraze Crazyflie"  # the link-source reply of every Crazyflie firmware
