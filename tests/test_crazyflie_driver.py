@@ -30,7 +30,7 @@ from hail_drivers.crazyflie.mocap import EmulatedMocap, ExtposSender, MocapOptio
 from hail_drivers.crazyflie.results import (IS_ARMED, IS_FLYING, IS_LOCKED, IS_TUMBLED, CAN_BE_ARMED,  # noqa: E402
                                             Supervisor, connect_failure, translate, wrong_protocol)
 from hail_drivers.crazyflie.uri import parse_address  # noqa: E402
-from px4_harness import free_port_range, udp_port_free  # noqa: E402
+from crazyflie_harness import free_port_range, udp_port_free  # noqa: E402
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 ORIGIN = Geodetic(47.397742, 8.545594, 488.0)
