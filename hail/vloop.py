@@ -25,6 +25,7 @@ from __future__ import annotations
 import asyncio
 import ctypes
 import heapq
+import itertools
 import math
 import os
 import selectors
@@ -145,6 +146,7 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         self._progress_wall_s = time.monotonic()  # last clock advance (or wait for real events)
         self._step_wall_s = self._progress_wall_s  # start of the current loop iteration
         self._loop_thread_id: int | None = None
+        self._timer_seq = itertools.count()  # ties in the timer heap go in scheduling order
         super().__init__(selector=_VirtualSelector(self, deadlock_grace_s))
         self.virtual = True
         if rate is not None:
@@ -165,42 +167,60 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
             raise self._livelock_error(f"callbacks ran for {stalled_s:.1f} s of wall time "
                                        "without the clock advancing")
 
+    def call_at(self, when, callback, *args, context=None):
+        """``BaseEventLoop.call_at``, with the heap holding ``(when, sequence, handle)``: heap order by a
+        float compare in C instead of ``TimerHandle.__lt__`` in Python, ties in scheduling order."""
+        if when is None:
+            raise TypeError("when cannot be None")
+        self._check_closed()
+        if self._debug:
+            self._check_thread()
+            self._check_callback(callback, "call_at")
+        timer = asyncio.TimerHandle(when, callback, args, self, context)
+        if timer._source_traceback:
+            del timer._source_traceback[-1]
+        heapq.heappush(self._scheduled, (timer._when, next(self._timer_seq), timer))
+        timer._scheduled = True
+        return timer
+
     def _run_once(self):
-        """One iteration, as ``BaseEventLoop._run_once`` does it (the same timer heap, the same
-        order of callbacks, so runs are unchanged), with the virtual selector's work inline: the
-        clock jumps to the next timer, and the real selector is polled only every ``_POLL_EVERY``
-        iterations (signals, other threads) or when nothing at all is scheduled."""
+        """One iteration, as ``BaseEventLoop._run_once`` does it (on this loop's heap of
+        ``(when, sequence, handle)``), with the virtual selector's work inline: the clock jumps to
+        the next timer (or, paced, waits for the wall to let it), and the real selector is polled
+        only every ``_POLL_EVERY`` iterations, when a signal or a thread wrote to the self-pipe, or
+        when nothing at all is scheduled."""
         self._step_wall_s = time.monotonic()
-        if self.pacer is not None or self._debug:  # a real wait, or asyncio's slow-callback reports
-            return super()._run_once()
         scheduled = self._scheduled
         count = len(scheduled)
         if count > _MIN_SCHEDULED_TIMER_HANDLES and \
                 self._timer_cancelled_count / count > _MIN_CANCELLED_TIMER_HANDLES_FRACTION:
             kept = []
-            for handle in scheduled:
-                if handle._cancelled:
-                    handle._scheduled = False
+            for entry in scheduled:
+                if entry[2]._cancelled:
+                    entry[2]._scheduled = False
                 else:
-                    kept.append(handle)
+                    kept.append(entry)
             heapq.heapify(kept)
             self._scheduled = scheduled = kept
             self._timer_cancelled_count = 0
         else:
-            while scheduled and scheduled[0]._cancelled:
+            while scheduled and scheduled[0][2]._cancelled:
                 self._timer_cancelled_count -= 1
-                heapq.heappop(scheduled)._scheduled = False
+                heapq.heappop(scheduled)[2]._scheduled = False
 
         ready = self._ready
         selector = self._selector
         if not (ready or self._stopping) and scheduled \
-                and (timeout := min(max(0, scheduled[0]._when - self._virtual_now_s), _MAX_SELECT_S)) > 0:
-            self._advance(timeout)
-            selector._advances += 1
-            if selector._advances >= _POLL_EVERY or self._woken:  # a signal or a thread wrote to the self-pipe
-                selector._advances = 0
-                self._woken = False
-                self._process_events(selector._real.select(0))
+                and (timeout := min(max(0, scheduled[0][0] - self._virtual_now_s), _MAX_SELECT_S)) > 0:
+            if self.pacer is not None:  # a real wait on the sockets, as long as the wall allows
+                self._process_events(self.pacer.wait(self, selector._real, timeout))
+            else:
+                self._advance(timeout)
+                selector._advances += 1
+                if selector._advances >= _POLL_EVERY or self._woken:  # a signal or a thread wrote to the self-pipe
+                    selector._advances = 0
+                    self._woken = False
+                    self._process_events(selector._real.select(0))
         elif ready or self._stopping or scheduled:
             self._unstick()
             selector._zero_polls += 1
@@ -213,17 +233,19 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
 
         end_s = self._virtual_now_s + self._clock_resolution
         while scheduled:
-            handle = scheduled[0]
-            if handle._when >= end_s:
+            entry = scheduled[0]
+            if entry[0] >= end_s:
                 break
-            heapq.heappop(scheduled)._scheduled = False
+            heapq.heappop(scheduled)
+            handle = entry[2]
+            handle._scheduled = False
             ready.append(handle)
         popleft = ready.popleft
         for _ in range(len(ready)):
             handle = popleft()
             if not handle._cancelled:
                 handle._run()
-        handle = None  # breaks a cycle when an exception occurs
+        handle = entry = None  # breaks a cycle when an exception occurs
 
     def run_forever(self):
         self._loop_thread_id = thread_id = threading.get_ident()
@@ -273,8 +295,8 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         target_s = self._virtual_now_s + dt_s
         # Land exactly on the next timer's deadline so repeated sleeps do not drift.
         scheduled = self._scheduled
-        if scheduled and abs(scheduled[0]._when - target_s) < 1e-6:
-            target_s = max(target_s, scheduled[0]._when)
+        if scheduled and abs(scheduled[0][0] - target_s) < 1e-6:
+            target_s = max(target_s, scheduled[0][0])
         self._virtual_now_s = target_s
         self._progress_wall_s = time.monotonic()
         self._unstick()
@@ -285,7 +307,7 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         representable value past it."""
         scheduled = self._scheduled
         now_s = self._virtual_now_s
-        if scheduled and scheduled[0]._when <= now_s and now_s + self._clock_resolution <= scheduled[0]._when:
+        if scheduled and scheduled[0][0] <= now_s and now_s + self._clock_resolution <= scheduled[0][0]:
             self._virtual_now_s = math.nextafter(now_s, math.inf)
 
 

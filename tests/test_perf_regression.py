@@ -75,3 +75,22 @@ def test_the_json_report_of_a_short_sweep_is_the_recorded_one(row):
         code = experiment.main(["--preset", row, "--runs", "3", "--seed", "1", "--workers", "1", "--json"])
     assert code == 0
     assert json.loads(buf.getvalue()) == expected
+
+
+@pytest.mark.slow  # the whole of Table I: about 25 CPU-s
+def test_the_full_table_one_is_the_recorded_one_bit_for_bit():
+    """Every summary of both rows, 1000 runs each (seeds 1 to 1000), hashed as recorded before the
+    speed work (tools/stigmergy_fixture.py's sibling dump: json.dumps(..., sort_keys=True))."""
+    import hashlib
+
+    class Quiet(experiment.Progress):
+        def step(self):
+            self.done += 1
+
+    out = {}
+    for row in ROWS:
+        settings, _, _ = experiment.resolve(experiment.build_parser().parse_args(
+            ["--preset", row, "--runs", "1000", "--seed", "1"]))
+        out[row] = experiment.sweep(settings, 2, Quiet(1000))
+    digest = hashlib.sha256(json.dumps(out, sort_keys=True).encode()).hexdigest()
+    assert digest == (DATA / "table1_full_sha256.txt").read_text().strip()
