@@ -39,7 +39,7 @@ from _benchutil import flush, median, parse_args, print_header, stop_process
 
 REPO = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO / "tests"))
-from px4_harness import free_port_range  # noqa: E402
+from px4_harness import free_port_range
 
 LOOPBACK = "127.0.0.1"
 CLK_TCK = os.sysconf("SC_CLK_TCK")
@@ -85,7 +85,7 @@ def _request(sock: socket.socket, payload: bytes, cmd: int) -> None:
                 d = sock.recv(64)
                 if d[0] >> 4 == LOG_PORT and d[0] & 3 == SETTINGS and d[1] == cmd:
                     return
-        except socket.timeout:
+        except TimeoutError:
             continue
     raise RuntimeError("no answer to a log setting")
 

@@ -27,11 +27,9 @@ class Emulator:
     ``close()`` stops it with SIGINT and checks that it exited 0 and left its ports free.
     """
 
-    def __init__(self, args: list[str] = (), count: int = 1, base_port: int | None = None,
-                 extra_ports: tuple[int, ...] = ()):
+    def __init__(self, args: list[str] = (), count: int = 1, base_port: int | None = None):
         self.count = count
         self.base_port = free_port_range(count) if base_port is None else base_port
-        self.extra_ports = extra_ports
         self.err = tempfile.TemporaryFile(mode="w+")
         self._stderr = ""
         cmd = [sys.executable, "-m", "hail_drivers.crazyflie.emulator", "--count", str(count),
@@ -86,7 +84,7 @@ class Emulator:
         busy = [p for p in self.ports if not udp_port_free(p)]
         assert not busy, f"ports still bound after exit: {busy}"
 
-    def __enter__(self) -> "Emulator":
+    def __enter__(self) -> Emulator:
         return self
 
     def __exit__(self, *exc) -> None:
@@ -111,7 +109,7 @@ class RawLink:
         self.sock.settimeout(timeout_s)
         try:
             d = self.sock.recv(64)
-        except (socket.timeout, ConnectionRefusedError):
+        except (TimeoutError, ConnectionRefusedError):
             return None
         return d[0] >> 4, d[0] & 0x03, d[1:]
 

@@ -19,20 +19,29 @@ import struct
 import time
 
 import pytest
-
+from cflib.crazyflie.commander import Commander
+from cflib.crazyflie.high_level_commander import HighLevelCommander
 from cflib.crazyflie.log import LogTocElement
 from cflib.crazyflie.param import ParamTocElement
-from cflib.crazyflie.high_level_commander import HighLevelCommander
-from cflib.crazyflie.commander import Commander
-
-from hail.types import Vec3
-from hail_drivers.crazyflie.emulator import catalog, cli, commander, crtp, log_blocks, toc as T
+from crazyflie_harness import (
+    CfClient,
+    Emulator,
+    RawLink,
+    free_port_range,
+    udp_port_free,
+)
+from hail_drivers.crazyflie.emulator import catalog, cli, commander, crtp, log_blocks
 from hail_drivers.crazyflie.emulator import supervisor as S
-from hail_drivers.crazyflie.emulator.localization import Estimate, quaternion_from_yaw, yaw_from_quaternion
+from hail_drivers.crazyflie.emulator import toc as T
+from hail_drivers.crazyflie.emulator.localization import (
+    Estimate,
+    quaternion_from_yaw,
+    yaw_from_quaternion,
+)
 from hail_drivers.crazyflie.emulator.params import Param, ParamTable
 from hail_drivers.crazyflie.emulator.vehicle import Vehicle
 
-from crazyflie_harness import CfClient, Emulator, RawLink, free_port_range, udp_port_free
+from hail.types import Vec3
 
 
 # -- framing -------------------------------------------------------------------------------------------------
@@ -539,7 +548,7 @@ def test_drop_link_after_silences_both_ways():
             assert _echo_replies(link, 30) == 0
         finally:
             link.close()
-    sent, dropped_out, received, dropped_in = _counters(emu.stderr)[0]
+    sent, _, received, dropped_in = _counters(emu.stderr)[0]
     assert dropped_in >= 30 and sent == received  # what came in after the drop got no answer
 
 
@@ -695,8 +704,8 @@ async def test_link_faults_drop_a_seeded_fraction_delay_and_fall_silent():
 @pytest.mark.realtime
 async def test_malformed_packets_on_every_port_are_dropped_without_an_error():
     import random
+
     from hail_drivers.crazyflie.emulator.node import CrazyflieNode, NodeConfig
-    loop = asyncio.get_running_loop()
     now = [0.0]  # a clock the test steps: 10 ms a packet
     node = CrazyflieNode(NodeConfig(index=0, port=0, start=Vec3()), lambda: now[0])
     rng = random.Random(5)

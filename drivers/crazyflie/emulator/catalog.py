@@ -12,8 +12,9 @@ estimate, ``hlCommander.groupmask`` sets the high-level group).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import replace
-from typing import Callable, NamedTuple
+from typing import NamedTuple
 
 from hail.types import Vec3
 

@@ -167,7 +167,7 @@ async def serve(node_configs: list[NodeConfig], duration_s: float | None = None,
             print(f"mocap to udp://127.0.0.1:{mocap_port} at {mocap_rate_hz:g} Hz", file=out, flush=True)
         try:
             await asyncio.wait_for(stop.wait(), duration_s)
-        except asyncio.TimeoutError:
+        except TimeoutError:
             pass
         return 0
     finally:

@@ -15,8 +15,8 @@ from __future__ import annotations
 import asyncio
 import ipaddress
 import random
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 LOOPBACK = "127.0.0.1"
 

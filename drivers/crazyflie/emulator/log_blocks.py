@@ -16,8 +16,8 @@ from __future__ import annotations
 import errno
 import math
 import struct
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Callable, Sequence
 
 from . import toc as T
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import json
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 from hail.types import Vec3
 

@@ -17,8 +17,8 @@ from __future__ import annotations
 import errno
 import math
 import struct
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
-from typing import Callable, Iterable
 
 from . import toc as T
 

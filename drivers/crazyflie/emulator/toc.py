@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import struct
 import zlib
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Sequence
 
 TOC_CHANNEL = 0
 CMD_GET_ITEM_V1 = 0

@@ -30,8 +30,8 @@ called before every command and every sample.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 from hail.model import Flight
 from hail.model.kinematics import Motion, Segment, plan_goto, plan_velocity
@@ -72,7 +72,7 @@ class YawTrack:
         return _wrap_deg(self.yaw0_deg + self.rate_deg_s * dt)
 
     @classmethod
-    def towards(cls, t_s: float, yaw_now_deg: float, yaw_target_deg: float, duration_s: float) -> "YawTrack":
+    def towards(cls, t_s: float, yaw_now_deg: float, yaw_target_deg: float, duration_s: float) -> YawTrack:
         turn = _wrap_deg(yaw_target_deg - yaw_now_deg)
         if duration_s <= 0 or turn == 0.0:
             return cls(t_s, _wrap_deg(yaw_target_deg), 0.0)
