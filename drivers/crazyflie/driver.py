@@ -89,6 +89,8 @@ class CrazyflieDriver(Driver):
         self.feed: Feed | None = None
         self._stream = None  # VelocityStream
         self._extpos: ExtposSender | None = None
+        self._extpos_sending = None  # the external pose on its way through the cflib worker
+        self.extpos_skipped = 0
         self._arm_reply: asyncio.Future | None = None
         self._hl_waiters: dict[int, asyncio.Future] = {}
 
@@ -149,10 +151,13 @@ class CrazyflieDriver(Driver):
         bridge = self.bridge
         if bridge is None or bridge.cf.link is None:
             return
+        if self._extpos_sending is not None and not self._extpos_sending.done():
+            self.extpos_skipped += 1  # the worker is behind: the next frame is newer anyway
+            return
         if q is None:
-            bridge.submit(bridge.cf.extpos.send_extpos, p.x, p.y, p.z)
+            self._extpos_sending = bridge.submit(bridge.cf.extpos.send_extpos, p.x, p.y, p.z)
         else:
-            bridge.submit(bridge.cf.extpos.send_extpose, p.x, p.y, p.z, *q)
+            self._extpos_sending = bridge.submit(bridge.cf.extpos.send_extpose, p.x, p.y, p.z, *q)
 
     def _position_ok(self) -> bool:
         return self._extpos is None or self._extpos.fresh()
