@@ -13,13 +13,10 @@ from __future__ import annotations
 
 import asyncio
 import math
-import threading
 
 from .commands import as_number, as_timeout
 from .errors import CommandRejected, Reason, WaitTimeout
-from .vloop import running_loops
-
-_thread_id = threading.get_ident
+from .vloop import running
 
 _EPOCH_ATTR = "_hail_epoch_s"  # kept on the loop object itself: read on every now()
 
@@ -32,7 +29,7 @@ def set_epoch(loop: asyncio.AbstractEventLoop | None = None) -> None:
 
 def now() -> float:
     """Seconds since the run's epoch, on the running loop's clock."""
-    loop = running_loops.get(_thread_id())
+    loop = running.loop
     if loop is not None:  # a virtual loop runs in this thread: read it directly (same value as below)
         return loop._virtual_now_s - loop._hail_epoch_s
     loop = asyncio.get_running_loop()

@@ -35,9 +35,17 @@ import time
 
 from .errors import DeadlockError, LivelockError
 
-# The virtual loop running in each thread, by thread id: ``hail.clock.now()`` reads it without
-# ``asyncio.get_running_loop()`` (on 3.11 a getpid system call; a run reads the clock ~30 times a leg).
+# The virtual loop running in each thread, by thread id (what the watchdog looks at); ``running.loop``
+# is the calling thread's, which ``hail.clock.now()`` reads instead of ``asyncio.get_running_loop()``
+# (on 3.11 a getpid system call; a run reads the clock ~30 times a ferry leg).
 running_loops: dict[int, "VirtualTimeLoop"] = {}
+
+
+class _Running(threading.local):
+    loop: "VirtualTimeLoop | None" = None  # the same, for the calling thread (one attribute read)
+
+
+running = _Running()
 
 _POLL_EVERY = 64  # busy iterations (and clock advances) between real polls of the file descriptors
 _MAX_SELECT_S = 24 * 3600.0  # asyncio's MAXIMUM_SELECT_TIMEOUT: one advance jumps at most this far
@@ -253,6 +261,7 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         with _watchdog.lock:
             outer = running_loops.get(thread_id)
             running_loops[thread_id] = self
+        running.loop = self
         _watchdog.ensure(self)
         try:
             super().run_forever()
@@ -262,6 +271,7 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
                     running_loops.pop(thread_id, None)
                 else:
                     running_loops[thread_id] = outer
+                running.loop = outer
 
     def _interrupt_callback(self) -> None:
         message = str(self._livelock_error(f"a callback ran over {self.livelock_after_s:g} s without yielding"))
