@@ -8,8 +8,11 @@
 - command accept latency, median, 95th percentile and maximum: from calling the driver to the call
   returning accepted. goto and hold: the high-level command sent and the firmware's answer back;
   set_velocity: the first setpoint handed to cflib (setpoints are not answered).
+- many vehicles: N drivers in this process (one cflib ``Crazyflie`` each) connecting at once to N
+  Crazyflies of one emulator process, warm TOC cache; the time until all are connected, and the
+  telemetry rate each then receives (20 Hz asked) over 3 s.
 
-One emulator process, one vehicle. Nothing here asserts on timing.
+One emulator process. Nothing here asserts on timing.
 """
 
 from __future__ import annotations
@@ -44,14 +47,32 @@ def free_port() -> int:
     raise RuntimeError("no free UDP port")
 
 
-def start_emulator(port: int, *args: str) -> subprocess.Popen:
+def free_port_range(n: int) -> int:
+    for _ in range(200):
+        base = free_port()
+        if base + n < 32768 and all(_free(base + i) for i in range(n)):
+            return base
+    raise RuntimeError("no free UDP ports")
+
+
+def _free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        try:
+            s.bind(("127.0.0.1", port))
+        except OSError:
+            return False
+    return True
+
+
+def start_emulator(port: int, *args: str, count: int = 1) -> subprocess.Popen:
     proc = subprocess.Popen([sys.executable, "-m", "hail_drivers.crazyflie.emulator", "--base-port", str(port),
-                             "--count", "1", "--duration", "900", *args],
+                             "--count", str(count), "--duration", "900", *args],
                             stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    line = proc.stdout.readline()  # "crazyflie 1 on udp://..." once bound
-    if not line.startswith("crazyflie"):
-        stop_process(proc)
-        raise RuntimeError(f"emulator did not start: {line!r}")
+    for _ in range(count):
+        line = proc.stdout.readline()  # "crazyflie i on udp://..." once bound
+        if not line.startswith("crazyflie"):
+            stop_process(proc)
+            raise RuntimeError(f"emulator did not start: {line!r}")
     return proc
 
 
@@ -129,9 +150,31 @@ async def command_latency(n: int) -> dict[str, list[float]]:
     return out
 
 
+async def many(n: int) -> tuple[float, list[float]]:
+    base = free_port_range(n)
+    emu = start_emulator(base, count=n)
+    with tempfile.TemporaryDirectory() as cache:
+        try:
+            await connect_s(base, cache, True, 20.0)  # fill the cache: all N share one firmware's TOCs
+            context = RunContext(frame=Frame(ORIGIN))
+            drivers = [CrazyflieDriver(VehicleSpec(f"cf{i}", "crazyflie", f"udp://127.0.0.1:{base + i}",
+                                                   options={"cache_dir": cache}), context) for i in range(n)]
+            t0 = time.perf_counter()
+            await asyncio.gather(*(d.connect(30) for d in drivers))
+            took_s = time.perf_counter() - t0
+            before = [d.feed.samples for d in drivers]
+            await asyncio.sleep(3.0)
+            rates = [(d.feed.samples - b) / 3.0 for d, b in zip(drivers, before)]
+            await asyncio.gather(*(d.close() for d in drivers))
+        finally:
+            stop_process(emu)
+    return took_s, rates
+
+
 async def main() -> None:
     args = parse_args(__doc__.splitlines()[0])
     repeats, n = (2, 30) if args.quick else (5, 200)
+    counts = (1, 5) if args.quick else (1, 10, 25, 50)
     print_header("Crazyflie link: connect time and command accept latency (cflib 0.1.x, the emulator, UDP 127.0.0.1)")
     print(f"connect time ({repeats} repeats each; a connect that does not finish in 8 s counts as not finished)")
     for loss in (0.0, 0.1):
@@ -145,6 +188,13 @@ async def main() -> None:
     for name, xs in (await command_latency(n)).items():
         print(f"  {name:20s} median {statistics.median(xs):6.2f} ms  p95 {percentile(xs, 0.95):6.2f} ms  "
               f"max {max(xs):6.2f} ms")
+    print()
+    print("many vehicles: N drivers in this process, N Crazyflies in one emulator process, warm TOC cache")
+    for count in counts:
+        took_s, rates = await many(count)
+        print(f"  N={count:3d}  all connected in {took_s * 1000:7.0f} ms;  telemetry per vehicle: median "
+              f"{statistics.median(rates):5.1f} Hz, min {min(rates):5.1f} Hz (20 Hz asked)")
+        sys.stdout.flush()
 
 
 if __name__ == "__main__":
