@@ -30,6 +30,7 @@ import numpy as np
 from . import clock
 from .errors import ConfigError, LinkError
 from .types import Vec3
+from .vloop import running_loop
 
 PositionFn = Callable[[], Vec3]
 
@@ -188,7 +189,7 @@ class _Mailbox:
         while not self._items:
             loop = self._loop
             if loop is None:
-                loop = self._loop = asyncio.get_running_loop()
+                loop = self._loop = running_loop()
             getter = loop.create_future()
             self._getters.append(getter)
             try:
@@ -250,7 +251,7 @@ class Radio:
         msg = self.send(to, kind, payload)
         if msg is None:
             raise LinkError(f"{self.id}: {to} is out of radio range")
-        loop = asyncio.get_running_loop()
+        loop = running_loop()
         fut = loop.create_future()
         self._waiting[msg.msg_id] = fut
         expired: list[bool] = []  # set by the reply timer when it fires
@@ -369,7 +370,7 @@ class InProcessMedium(Medium):
                                          "msg_id": msg.msg_id, "reply_to": reply_to})
         delay_s = self._association_delay_s if reply_to is None else 0.0
         if delay_s > 0:
-            asyncio.get_running_loop().call_later(delay_s, receiver._deliver, msg)
+            running_loop().call_later(delay_s, receiver._deliver, msg)
         else:
             receiver._deliver(msg)  # wakes the receiver on the next iteration, like any future
         return msg

@@ -17,6 +17,7 @@ from . import clock
 from .bounds import Geofence
 from .model.kinematics import Segment, plan_velocity
 from .types import Vec3
+from .vloop import running_loop
 
 _STILL = Vec3()
 
@@ -141,7 +142,7 @@ class FenceGuard:
         accel = accel_m_s2(v.driver, max(vel.norm(), velocity.norm()))
         safe_s = last_safe_hold_s(fence, here, vel, velocity, accel)
         if math.isfinite(safe_s):
-            self._timer = asyncio.get_running_loop().call_later(max(0.0, safe_s - LEAD_S), self._fire)
+            self._timer = running_loop().call_later(max(0.0, safe_s - LEAD_S), self._fire)
 
     def cancel(self) -> None:
         if self._timer is not None:

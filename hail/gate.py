@@ -17,6 +17,7 @@ from .cancellation import Canceller
 from .commands import as_timeout
 from .errors import AutonomyTimeout, CommandCancelled, CommandRejected, Reason
 from .types import Telemetry
+from .vloop import current_task
 
 T = TypeVar("T")
 
@@ -117,7 +118,7 @@ class Gate:
         return CommandRejected(Reason.NOT_AUTONOMOUS, detail, command)
 
     def cancel_pending(self) -> None:
-        current = asyncio.current_task()
+        current = current_task()
         cause, detail = self.cause
         for task in self._pending:
             if task is not current:  # the current one notices the epoch change itself
@@ -128,7 +129,7 @@ class Gate:
         """Await ``awaitable`` in the calling task as a pending algorithm command: closing the
         gate cancels it with ``CommandCancelled``. (No extra task per command: this sits on
         every algorithm command's path.)"""
-        task = asyncio.current_task()
+        task = current_task()
         assert task is not None
         epoch = self.epoch
         self._pending.add(task)

@@ -38,6 +38,7 @@ from typing import Any
 from . import clock, geometry
 from .errors import CommandCancelled, HailError, Reason
 from .types import Telemetry, Vec3
+from .vloop import running_loop
 
 RETRIP_SLACK_M = 1.0  # while recovering, only a vehicle pushed this much farther out trips again
 STOP_TIMEOUT_S = 20.0  # from the brake to a standstill
@@ -382,7 +383,7 @@ class SafetyMonitor:
             if win.for_s > 0:
                 # Look again when the window ends, with the state of that instant (a driver may
                 # report nothing in between).
-                win.timer = asyncio.get_running_loop().call_later(win.for_s, self._recheck, win)
+                win.timer = running_loop().call_later(win.for_s, self._recheck, win)
                 return
         if now_s - win.since_s >= win.for_s - 1e-9:  # (the timer's instant, less rounding)
             duration_s = now_s - win.since_s

@@ -17,6 +17,7 @@ from typing import Awaitable, TypeVar
 
 from .cancellation import Canceller
 from .errors import CommandCancelled, Reason
+from .vloop import current_task
 
 T = TypeVar("T")
 
@@ -43,7 +44,7 @@ class CommandSlot:
         if motion:
             self._latest_motion = ticket
             running = self._running
-            if cancel_running and running is not None and running[2] and running[1] is not asyncio.current_task():
+            if cancel_running and running is not None and running[2] and running[1] is not current_task():
                 self._canceller.cancel(running[1], Reason.CANCELLED, f"superseded by {command}")
             self._wake()
         return ticket
@@ -71,7 +72,7 @@ class CommandSlot:
             self.release(ticket)
             raise
         self._waiting.discard(ticket)
-        self._running = (ticket, asyncio.current_task(), motion, command)
+        self._running = (ticket, current_task(), motion, command)
         try:
             return await call
         finally:

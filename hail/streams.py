@@ -6,6 +6,8 @@ import asyncio
 from collections import deque
 from typing import Generic, TypeVar
 
+from .vloop import running_loop
+
 T = TypeVar("T")
 
 
@@ -38,7 +40,7 @@ class Subscription(Generic[T]):
         while not self._items:
             if self._ended:  # what was queued before the end is still delivered
                 raise StopAsyncIteration
-            self._wakeup = asyncio.get_running_loop().create_future()
+            self._wakeup = running_loop().create_future()
             try:
                 await self._wakeup
             finally:

@@ -34,6 +34,7 @@ from .safety_monitor import SafetyMonitor, SafetySettings
 from .slot import CommandSlot
 from .streams import Broadcast
 from .types import State, Telemetry, Vec3
+from .vloop import running_loop
 
 EventSink = Callable[[str, dict], None]
 CONNECT_GRACE_S = 1.0
@@ -255,7 +256,7 @@ class Vehicle:
         if not self._samples:
             if self._watchdog is not None:
                 self._watchdog.cancel()
-            self._watchdog = asyncio.get_running_loop().call_later(
+            self._watchdog = running_loop().call_later(
                 self.max_telemetry_age_s * 1.001, self._check_readiness
             )
         if self.gate.on:
@@ -275,7 +276,7 @@ class Vehicle:
             self._hold_off_timer = None
         left_s = self._hold_off.verdict(reason, clock.now())
         if left_s is not None:
-            self._hold_off_timer = asyncio.get_running_loop().call_later(left_s, self._check_readiness)
+            self._hold_off_timer = running_loop().call_later(left_s, self._check_readiness)
         elif reason is not None:
             self._close_gate(reason, detail)
 
@@ -460,7 +461,7 @@ class Vehicle:
         The deadline is scheduled exactly as ``asyncio.timeout`` would (the same instant, call_soon
         when already due) and wins a tie with a matching state, as it would."""
         limit_s = as_timeout(timeout_s, "seconds", "timeout")
-        loop = asyncio.get_running_loop()
+        loop = running_loop()
         fut = loop.create_future()
         expired: list[bool] = []
         timer = None

@@ -47,6 +47,16 @@ class _Running(threading.local):
 
 running = _Running()
 
+
+def running_loop() -> asyncio.AbstractEventLoop:
+    """``asyncio.get_running_loop()``, cheaply when a virtual loop runs in this thread (no getpid)."""
+    return running.loop or asyncio.get_running_loop()
+
+
+def current_task() -> asyncio.Task | None:
+    """``asyncio.current_task()``, without its ``get_running_loop()`` when a virtual loop runs here."""
+    return asyncio.current_task(running.loop or asyncio.get_running_loop())
+
 _POLL_EVERY = 64  # busy iterations (and clock advances) between real polls of the file descriptors
 _MAX_SELECT_S = 24 * 3600.0  # asyncio's MAXIMUM_SELECT_TIMEOUT: one advance jumps at most this far
 # asyncio's thresholds for sweeping cancelled timers out of the heap (the same, so the heap is the same)
