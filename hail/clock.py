@@ -13,10 +13,11 @@ from __future__ import annotations
 
 import asyncio
 import math
+from asyncio.futures import _set_result_unless_cancelled
 
 from .commands import as_number, as_timeout
 from .errors import CommandRejected, Reason, WaitTimeout
-from .vloop import running
+from .vloop import running, running_loop
 
 _EPOCH_ATTR = "_hail_epoch_s"  # kept on the loop object itself: read on every now()
 
@@ -45,13 +46,28 @@ def _finite(value, name: str, command: str) -> float:
     return v
 
 
+async def _sleep(delay_s: float) -> None:
+    """``asyncio.sleep(delay_s)``, step for step (the same timer, the same wake-up), but for the loop
+    lookup, which is cheap here on a virtual loop."""
+    if delay_s <= 0:
+        await asyncio.sleep(0)
+        return
+    loop = running_loop()
+    future = loop.create_future()
+    handle = loop.call_later(delay_s, _set_result_unless_cancelled, future, None)
+    try:
+        await future
+    finally:
+        handle.cancel()
+
+
 async def sleep(seconds: float) -> None:
-    await asyncio.sleep(max(0.0, _finite(seconds, "seconds", "sleep")))
+    await _sleep(max(0.0, _finite(seconds, "seconds", "sleep")))
 
 
 async def sleep_until(t_s: float) -> None:
     """Sleep until ``now()`` reaches ``t_s``."""
-    await asyncio.sleep(max(0.0, _finite(t_s, "t_s", "sleep_until") - now()))
+    await _sleep(max(0.0, _finite(t_s, "t_s", "sleep_until") - now()))
 
 
 class timeout:
