@@ -52,6 +52,43 @@ def _clean(value: Any) -> Any:
     return value
 
 
+_WGS84_A_M = 6378137.0
+_WGS84_E2 = 6.69437999014e-3  # first eccentricity squared
+
+
+class _FastGeodetic:
+    """``Frame.to_geodetic`` in plain floats (pymap3d's numpy path costs half a millisecond a point, and
+    an MCAP log converts every state): ENU to ECEF about the origin, then ECEF to geodetic by iterating
+    the latitude (millimetre agreement with pymap3d within hundreds of kilometres)."""
+
+    def __init__(self, frame):
+        o, self.n_m = frame.origin, frame.geoid_separation_m
+        lat, lon = math.radians(o.lat_deg), math.radians(o.lon_deg)
+        self.sl, self.cl, self.so, self.co = math.sin(lat), math.cos(lat), math.sin(lon), math.cos(lon)
+        self.x0, self.y0, self.z0 = self._ecef(lat, lon, o.alt_m + self.n_m)
+
+    @staticmethod
+    def _ecef(lat: float, lon: float, h: float) -> tuple[float, float, float]:
+        n = _WGS84_A_M / math.sqrt(1 - _WGS84_E2 * math.sin(lat) ** 2)
+        return ((n + h) * math.cos(lat) * math.cos(lon), (n + h) * math.cos(lat) * math.sin(lon),
+                (n * (1 - _WGS84_E2) + h) * math.sin(lat))
+
+    def __call__(self, e: float, n: float, u: float) -> tuple[float, float, float]:
+        sl, cl, so, co = self.sl, self.cl, self.so, self.co
+        x = self.x0 - so * e - sl * co * n + cl * co * u
+        y = self.y0 + co * e - sl * so * n + cl * so * u
+        z = self.z0 + cl * n + sl * u
+        p = math.hypot(x, y)
+        lat = math.atan2(z, p * (1 - _WGS84_E2))
+        for _ in range(5):
+            nn = _WGS84_A_M / math.sqrt(1 - _WGS84_E2 * math.sin(lat) ** 2)
+            h = p / math.cos(lat) - nn
+            lat = math.atan2(z, p * (1 - _WGS84_E2 * nn / (nn + h)))
+        nn = _WGS84_A_M / math.sqrt(1 - _WGS84_E2 * math.sin(lat) ** 2)
+        h = p / math.cos(lat) - nn
+        return math.degrees(lat), math.degrees(math.atan2(y, x)), h - self.n_m
+
+
 def _quat_yaw(yaw_deg: float) -> "fm.Quaternion":
     half = math.radians(yaw_deg) / 2
     return fm.Quaternion(x=0.0, y=0.0, z=math.sin(half), w=math.cos(half))
@@ -69,6 +106,7 @@ class FoxgloveChannels:
         self._pose: dict[str, fc.PoseInFrameChannel] = {}
         self._fix: dict[str, fc.LocationFixChannel] = {}
         self._colors: dict[str, tuple] = {}
+        self._geodetic: tuple | None = None  # (frame, its converter)
         self.counts: dict[str, int] = {}
 
     # -- time --------------------------------------------------------------------------------
@@ -157,17 +195,16 @@ class FoxgloveChannels:
         pose = fm.Pose(position=fm.Vector3(x=p.x, y=p.y, z=p.z), orientation=_quat_yaw(s.yaw_deg))
         self._pose[vid].log(fm.PoseInFrame(timestamp=stamp, frame_id=FRAME, pose=pose), log_time=ns)
         self._count(f"/vehicles/{vid}/pose")
-        try:
-            g = s.geodetic
-        except AttributeError:
-            g = None
-        if g is not None:
-            self._fix[vid].log(fm.LocationFix(timestamp=stamp, frame_id=vid, latitude=g.lat_deg, longitude=g.lon_deg,
-                                              altitude=g.alt_m), log_time=ns)
+        frame = getattr(s, "_frame", None)
+        if frame is not None:
+            if self._geodetic is None or self._geodetic[0] is not frame:
+                self._geodetic = (frame, _FastGeodetic(frame))
+            lat, lon, alt = self._geodetic[1](p.x, p.y, p.z)
+            self._fix[vid].log(fm.LocationFix(timestamp=stamp, frame_id=vid, latitude=lat, longitude=lon,
+                                              altitude=alt), log_time=ns)
             self._count(f"/vehicles/{vid}/fix")
         topic = f"/vehicles/{vid}/state"
-        self._json_channel(topic, "hail.State").log(_clean(json.loads(json.dumps(_state_row(s), default=_json_default))),
-                                      log_time=ns)
+        self._json_channel(topic, "hail.State").log(_clean(_state_row(s)), log_time=ns)  # plain values already
         self._count(topic)
         r, gr, b = self._colors[vid]
         color = fm.Color(r=r, g=gr, b=b, a=1.0 if s.autonomy else 0.5)

@@ -100,3 +100,19 @@ def test_a_refused_command_is_a_warning_in_the_log_topic(tmp_path):
     assert b"autonomy_off" in texts[1]
     log.write("event", {"t": 3.0, "vehicle": "ferry1", "event": "late", "detail": ""})  # after close: ignored
     assert log.error is None
+
+
+@pytest.mark.parametrize("origin", [(-34.9285, 138.6007, 50.0), (47.397742, 8.545594, 488.0), (78.2, -15.6, 10.0)])
+def test_the_fixes_agree_with_the_frame(origin):
+    import random
+
+    from hail.foxglove_out import _FastGeodetic
+    from hail.frames import Frame
+    from hail.types import Geodetic, Vec3
+
+    frame = Frame(Geodetic(*origin), geoid_separation_m=12.5)
+    fast = _FastGeodetic(frame)
+    rng = random.Random(1)
+    for _ in range(200):
+        p = Vec3(rng.uniform(-5e4, 5e4), rng.uniform(-5e4, 5e4), rng.uniform(-100, 3000))
+        assert fast(*p) == pytest.approx(tuple(frame.to_geodetic(p)), abs=1e-7)
