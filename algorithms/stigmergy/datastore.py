@@ -18,23 +18,39 @@ def generated_by(t_s: float, packet_period_s: float) -> int:
     return int(math.floor(t_s / packet_period_s + 1e-9))
 
 
+class Marks(list):
+    """A store's marks: a plain list of ints (stores hold a handful of origins, where numpy's
+    per-call overhead costs more than the work), with the two array methods callers use."""
+
+    __slots__ = ()
+
+    def copy(self) -> "Marks":
+        return Marks(self)
+
+    def tolist(self) -> list[int]:
+        return list(self)
+
+
 class Store:
     """High-water mark per origin (index = user number)."""
 
     __slots__ = ("hwm",)
 
     def __init__(self, origins: int):
-        self.hwm = np.zeros(origins, dtype=np.int64)
+        self.hwm = Marks([0] * origins)
 
-    def merge(self, other: np.ndarray) -> np.ndarray:
+    def merge(self, other) -> Marks:
         """Take everything ``other`` holds; return the old marks (for delivery logging)."""
-        old = self.hwm.copy()
+        old = Marks(self.hwm)
         self.update(other)
         return old
 
-    def update(self, other: np.ndarray) -> None:
+    def update(self, other) -> None:
         """``merge`` without keeping the old marks."""
-        np.maximum(self.hwm, other, out=self.hwm)
+        hwm = self.hwm
+        for origin, mark in enumerate(other):
+            if mark > hwm[origin]:
+                hwm[origin] = int(mark)
 
 
 class DeliveryLog:
@@ -46,7 +62,7 @@ class DeliveryLog:
     def __init__(self):
         self.rows: list[tuple[float, int, int, int]] = []
 
-    def note(self, t_s: float, user: int, old: np.ndarray, new: np.ndarray) -> None:
+    def note(self, t_s: float, user: int, old, new) -> None:
         # Stores hold a handful of origins: a plain loop beats numpy's per-call overhead here.
         for origin, (was, mark) in enumerate(zip(old.tolist(), new.tolist())):
             if mark > was:
