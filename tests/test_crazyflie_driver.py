@@ -541,15 +541,13 @@ async def test_a_dropped_link_is_link_lost_within_the_link_timeout_plus_one_tele
         vehicle = Vehicle(_driver(emu.uri(0), tmp_path, link_timeout_s=link_timeout_s, telemetry_rate_hz=rate_hz))
         try:
             await vehicle.connect(5)
-            good = await vehicle.wait_until(lambda s: s.connected, 5)
-            last_good_s = good.time_s
-            samples = []
-            async for s in vehicle.states():
-                samples.append(s)
+            await vehicle.wait_until(lambda s: s.connected, 5)
+            heard_s = clock.now()
+            async for s in vehicle.states():  # arrival times: the link drops after the last sample heard
                 if s.connected:
-                    last_good_s = s.time_s
+                    heard_s = clock.now()
                 else:
-                    lost = s
+                    lost, told_s = s, clock.now()
                     break
             with pytest.raises(CommandRejected) as err:
                 await vehicle.goto(Vec3(1, 0, 1), 0.5)
@@ -557,8 +555,9 @@ async def test_a_dropped_link_is_link_lost_within_the_link_timeout_plus_one_tele
             await vehicle.close()
     assert err.value.reason is Reason.LINK_LOST, err.value
     assert not lost.link_ok
-    # the first sample saying so came within link_timeout_s plus one telemetry period (and the watchdog's tick)
-    assert lost.time_s - last_good_s <= link_timeout_s + 1 / rate_hz + link_timeout_s / 4 + 0.05
+    # told after link_timeout_s of silence, and within it plus one telemetry period of the last sample heard
+    # (so within that of the drop, which came after that sample)
+    assert link_timeout_s <= told_s - heard_s <= link_timeout_s + 1 / rate_hz, told_s - heard_s
 
 
 @pytest.mark.slow

@@ -88,14 +88,17 @@ class Feed:
             self._watchdog.cancel()
             self._watchdog = None
 
-    def _arm_watchdog(self) -> None:
-        self._watchdog = asyncio.get_running_loop().call_later(self.link_timeout_s / 4, self._check_link)
+    def _arm_watchdog(self, delay_s: float | None = None) -> None:
+        delay_s = self.link_timeout_s / 4 if delay_s is None else delay_s
+        self._watchdog = asyncio.get_running_loop().call_later(delay_s, self._check_link)
 
     def _check_link(self) -> None:
         silent_s = clock.now() - self.heard_s
         if self.connected and silent_s > self.link_timeout_s:
             self.link_down(f"no telemetry for {silent_s:.1f} s (limit {self.link_timeout_s:g} s)")
-        self._arm_watchdog()
+        # the next look just after the limit would be passed, so a silence is told at once
+        due_s = self.link_timeout_s - silent_s + 0.002 if self.connected else self.link_timeout_s / 4
+        self._arm_watchdog(min(self.link_timeout_s / 4, max(0.005, due_s)))
 
     def link_down(self, detail: str) -> None:
         if self.connected:
