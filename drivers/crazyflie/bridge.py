@@ -70,7 +70,8 @@ class CflibBridge:
         self.protocol_version: int | None = None
         self._opened: asyncio.Future | None = None
         self._worker = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"hail-cf {uri.uri}")
-        self.cf = _StagedCrazyflie(rw_cache=cache_dir, on_stage=self._stage_from_thread)
+        self.cache_dir = cache_dir
+        self.cf: Crazyflie | None = None  # made on the worker: it reads the TOC cache from disk
         self.on_lost: Callable[[str], None] | None = None  # called on the loop when cflib loses the link
         self.on_arm_reply: Callable[[bool, bool], None] | None = None  # success, is armed
         self.on_hl_answer: Callable[[int, int], None] | None = None  # command byte, result
@@ -172,7 +173,10 @@ class CflibBridge:
         loop = asyncio.get_running_loop()
         self._loop = loop
         self._opened = loop.create_future()
-        cf = self.cf
+        deadline_s = loop.time() + timeout_s
+        self.cf = cf = await self.call(lambda: _StagedCrazyflie(rw_cache=self.cache_dir,
+                                                                 on_stage=self._stage_from_thread),
+                                       what="cflib setup", timeout_s=timeout_s)
         cf.add_port_callback(CRTPPort.LINKCTRL, self._on_link_source)
         cf.add_port_callback(CRTPPort.PLATFORM, self._on_platform)
         cf.add_port_callback(CRTPPort.SUPERVISOR, self._on_supervisor)
@@ -180,9 +184,8 @@ class CflibBridge:
         cf.fully_connected.add_callback(self._on_fully_connected)
         cf.connection_failed.add_callback(self._on_connection_failed)
         cf.connection_lost.add_callback(self._on_connection_lost)
-        deadline_s = loop.time() + timeout_s
         self._open = True
-        await self.call(cf.open_link, self.uri.uri, what="open link", timeout_s=timeout_s)
+        await self.call(cf.open_link, self.uri.uri, what="open link", timeout_s=max(0.1, deadline_s - loop.time()))
         try:
             await asyncio.wait_for(asyncio.shield(self._opened), max(0.0, deadline_s - loop.time()))
         except asyncio.TimeoutError:
@@ -210,13 +213,13 @@ class CflibBridge:
         return block
 
     def _detach_link(self) -> None:
-        link, self.cf.link = self.cf.link, None
+        link, self.cf.link = self.cf.link, None  # on the worker: cflib reads it there
         if link is not None:
             link.close()
 
     def link_stats(self) -> Any:
         """The resending link's counters, if that link carries this Crazyflie."""
-        link = self.cf.link
+        link = self.cf.link if self.cf is not None else None
         return link if isinstance(link, resending.ResendingUdpLink) else None
 
     async def close(self, keep_motors: bool = False) -> None:

@@ -149,7 +149,7 @@ class CrazyflieDriver(Driver):
 
     def _send_extpos(self, p: Vec3, q) -> None:
         bridge = self.bridge
-        if bridge is None or bridge.cf.link is None:
+        if bridge is None or bridge.cf is None or bridge.cf.link is None:
             return
         if self._extpos_sending is not None and not self._extpos_sending.done():
             self.extpos_skipped += 1  # the worker is behind: the next frame is newer anyway
