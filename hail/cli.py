@@ -104,7 +104,8 @@ def cmd_run(args) -> int:
     cfg = load_config(args.config, _overrides(args))
     if args.log_format:
         cfg = cfg.model_copy(update={"run": cfg.run.model_copy(
-            update={"log": cfg.run.log.model_copy(update={"format": args.log_format})})})
+            update={"log": cfg.run.log.model_copy(update={"format": args.log_format if "," not in args.log_format
+                                                          else args.log_format.split(",")})})})
     log_dir = args.log_dir
     if log_dir == "":
         raise ConfigError("--log-dir", "is empty", "", "a folder (or --no-log for no log)")
@@ -201,7 +202,8 @@ def build_parser() -> argparse.ArgumentParser:
     for parser in (r, g):
         parser.add_argument("config", help="YAML configuration file")
         parser.add_argument("--log-dir", help="folder for the run log (default runs/<config>-<time>)")
-        parser.add_argument("--log-format", choices=["jsonl", "csv"], help="override run.log.format")
+        parser.add_argument("--log-format", choices=["jsonl", "csv", "mcap", "jsonl,mcap", "csv,mcap"],
+                            help="override run.log.format (mcap: one MCAP file in Foxglove's schemas, docs/gui.md)")
         parser.add_argument("--no-log", action="store_true", help="write no run log")
         parser.add_argument("--duration", type=float, help="override run.duration_s")
         parser.add_argument("--seed", type=int, help="override run.seed")

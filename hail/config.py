@@ -192,10 +192,24 @@ class LaunchConfig(_Model):
     arm_timeout_s: float = Field(default=30.0, ge=0, le=MAX_WAIT_S)
 
 
+LOG_FORMATS = ("jsonl", "csv", "mcap")
+
+
 class LogConfig(_Model):
     dir: str | None = Field(default=None, min_length=1)
-    format: Literal["jsonl", "csv"] = "jsonl"
+    #: jsonl or csv files, an MCAP file in Foxglove's schemas (mcap, docs/gui.md), or a list: [jsonl, mcap]
+    format: str | list[str] = "jsonl"
     states: bool = True
+
+    @field_validator("format", mode="before")
+    @classmethod
+    def _formats(cls, fmt):
+        names = [fmt] if isinstance(fmt, str) else fmt
+        if not isinstance(names, list) or not names or not all(isinstance(n, str) and n in LOG_FORMATS for n in names):
+            raise _Broken(f"{_short(fmt, 60)} is not jsonl, csv or mcap, nor a list of them such as [jsonl, mcap]")
+        if len(set(names)) != len(names) or {"jsonl", "csv"} <= set(names):
+            raise _Broken(f"{_short(fmt, 60)}: the formats of a list are distinct, at most one of jsonl and csv")
+        return fmt
 
 
 class RunConfig(_Model):

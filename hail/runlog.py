@@ -176,3 +176,52 @@ class RunLog:
                     self.error = f"writing {self.folder / f'{name}.{self.fmt}'} failed: {exc.strerror or exc}"
         self._files.clear()
         self._writers.clear()
+
+
+# -- several formats at once: jsonl or csv files, and/or MCAP (hail.mcap_log, docs/gui.md) ----------------
+def open_run_log(folder: str | Path, fmt: str | list[str] = "jsonl", states: bool = True):
+    """The run log in ``run.log.format``: a ``RunLog`` of jsonl or csv files, an MCAP file
+    (``hail.mcap_log.McapLog``), or both (``[jsonl, mcap]``) written as one."""
+    formats = [fmt] if isinstance(fmt, str) else list(fmt)
+    logs: list = []
+    try:
+        for f in formats:
+            if f == "mcap":
+                from .mcap_log import McapLog
+
+                logs.append(McapLog(folder, states))
+            else:
+                logs.append(RunLog(folder, f, states))
+    except BaseException:
+        for log in logs:
+            log.close()
+        raise
+    return logs[0] if len(logs) == 1 else RunLogs(logs)
+
+
+class RunLogs:
+    """Several run logs as one: each record to each; one's failure never stops another."""
+
+    def __init__(self, logs: list):
+        self.logs = logs
+
+    @property
+    def error(self) -> str | None:
+        return next((log.error for log in self.logs if log.error), None)
+
+    def scene(self, scene: dict) -> None:
+        for log in self.logs:
+            if hasattr(log, "scene"):
+                log.scene(scene)
+
+    def write(self, kind: str, record: dict) -> None:
+        for log in self.logs:
+            log.write(kind, record)
+
+    def flush(self) -> None:
+        for log in self.logs:
+            log.flush()
+
+    def close(self) -> None:
+        for log in self.logs:
+            log.close()

@@ -22,7 +22,7 @@ from .assembly import Run, build_run
 from .config import Config, load_config
 from .errors import ConfigError, HailError
 from .recorder import Recorder
-from .runlog import RunLog
+from .runlog import RunLog, open_run_log
 from .swarm import Swarm
 from .vehicle import Vehicle
 from .vloop import VirtualTimeLoop
@@ -132,10 +132,10 @@ async def run_async(config: Config | Run, *, log_dir: str | Path | None = None, 
     the_run = config if isinstance(config, Run) else build_run(config)
     cfg, swarm, algorithm = the_run.config, the_run.swarm, the_run.algorithm
     folder = log_dir or cfg.run.log.dir
-    log = RunLog(folder, cfg.run.log.format, cfg.run.log.states) if folder else None
+    log = open_run_log(folder, cfg.run.log.format, cfg.run.log.states) if folder else None
     stop_logging = the_run.events.listen(log.write) if log else None
     if log is not None:  # the map a replay shows (hail replay)
-        _write_scene(folder, the_run)
+        _write_scene(folder, the_run, log)
 
     result = RunResult("error", "virtual" if virtual else "real", 0.0, 0.0, recorder=the_run.recorder,
                        log_dir=str(folder) if folder else None)
@@ -245,13 +245,16 @@ async def _touchdown(v: Vehicle) -> None:
         pass
 
 
-def _write_scene(folder, the_run: Run) -> None:
+def _write_scene(folder, the_run: Run, log) -> None:
     from .gui.scene import scene_of, write_scene
 
+    scene = scene_of(the_run)
     try:
-        write_scene(folder, scene_of(the_run))
+        write_scene(folder, scene)
     except OSError:
         pass  # the log itself reports an unwritable folder
+    if hasattr(log, "scene"):  # an MCAP log holds it too
+        log.scene(scene)
 
 
 def _safe_summary(algorithm) -> dict:
