@@ -190,7 +190,7 @@ def test_live_connection_commands_through_the_operator_path_and_nothing_outlives
         ended = _until(ws, lambda m: m.get("ended"))
         return hello, moving, refused, off, manual, junk, ended
 
-    result, client, left, out, gui = _gui_run("127.0.0.1", 40.0, script)
+    result, client, left, out, gui = _gui_run("127.0.0.1", 80.0, script)
     assert client.error is None, client.error
     hello, moving, refused, off, manual, junk, ended = client.result
     assert hello["mode"] == "live" and hello["clock"] == {"virtual": True, "rate": 10.0}

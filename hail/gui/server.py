@@ -92,6 +92,7 @@ class GuiServer:
         self._server: _Server | None = None
         self._task: asyncio.Task | None = None
         self._tasks: set[asyncio.Task] = set()  # commands from pages, each awaited at detach
+        self._senders: set[asyncio.Task] = set()  # each page's batches (awaited by its connection's handler)
         self.stop_requested = False
 
     @property
@@ -115,7 +116,7 @@ class GuiServer:
     def start(self) -> None:
         config = uvicorn.Config(self.app(), lifespan="off", log_level="warning", ws="websockets-sansio",
                                 access_log=False, ws_max_size=MAX_MESSAGE_CHARS * 4,
-                                timeout_graceful_shutdown=SHUTDOWN_GRACE_S)
+                                timeout_graceful_shutdown=SHUTDOWN_GRACE_S * self.time_scale)  # loop seconds
         self._server = _Server(config)
         self._task = asyncio.get_running_loop().create_task(self._server.serve(sockets=[self.sock]),
                                                             name="hail-gui-server")
@@ -127,6 +128,8 @@ class GuiServer:
         await asyncio.gather(*self._tasks, return_exceptions=True)
         if self.source is not None:
             self.source.feed.end()
+            if self._senders:  # each page gets its last batch ("ended") before the connections close
+                await asyncio.wait(set(self._senders), timeout=SHUTDOWN_GRACE_S * self.time_scale)
             stop = getattr(self.source, "stop", None)
             if stop is not None:
                 await stop()
@@ -173,6 +176,8 @@ class GuiServer:
                 await ws.send_text(dumps(obj))
 
         sender = asyncio.get_running_loop().create_task(self._send_batches(source, send), name="hail-gui-batches")
+        self._senders.add(sender)
+        sender.add_done_callback(self._senders.discard)
         try:
             await send({"type": "hello", **source.hello()})
             while True:
