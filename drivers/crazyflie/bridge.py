@@ -18,6 +18,7 @@ from cflib.crazyflie import Crazyflie
 from cflib.crazyflie.log import LogConfig
 from cflib.crtp.crtpstack import CRTPPort
 
+from hail import clock
 from hail.errors import LinkError
 
 from . import link as resending
@@ -153,7 +154,7 @@ class CflibBridge:
             raise LinkError(f"{self.uri.uri}: {what}: link closed") from exc
         timeout_s = self.call_timeout_s if timeout_s is None else timeout_s
         try:
-            return await asyncio.wait_for(future, timeout_s)
+            return await clock.wait_for(future, timeout_s)
         except asyncio.TimeoutError:
             raise LinkError(f"{self.uri.uri}: {what}: no return within {timeout_s:g} s") from None
 
@@ -187,7 +188,7 @@ class CflibBridge:
         self._open = True
         await self.call(cf.open_link, self.uri.uri, what="open link", timeout_s=max(0.1, deadline_s - loop.time()))
         try:
-            await asyncio.wait_for(asyncio.shield(self._opened), max(0.0, deadline_s - loop.time()))
+            await clock.wait_for(asyncio.shield(self._opened), max(0.0, deadline_s - loop.time()))
         except asyncio.TimeoutError:
             error = connect_failure(self.uri.uri, connect_timeout_s or timeout_s, self.stage, self.protocol_version)
             link = self.link_stats()

@@ -20,6 +20,7 @@ from typing import AsyncIterator
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from hail import clock
 from hail.driver import Driver, RunContext, VehicleSpec
 from hail.driver_kit import LinkGuard, TelemetryQueue
 from hail.errors import CommandRejected, DriverError, HailError, LinkError, Reason
@@ -112,7 +113,7 @@ class CrazyflieDriver(Driver):
         try:
             if self.opts.mocap is not None:
                 try:
-                    await asyncio.wait_for(self._start_mocap(), timeout_s)
+                    await clock.wait_for(self._start_mocap(), timeout_s)
                 except asyncio.TimeoutError:
                     raise LinkError(f"{self.uri}: motion capture did not open within {timeout_s:g} s") from None
             await bridge.open(max(0.0, deadline_s - loop.time()), timeout_s)
@@ -240,7 +241,7 @@ class CrazyflieDriver(Driver):
             waiter = self._hl_waiters[cmd] = loop.create_future()
             try:
                 await self._call(command, fn, *args)
-                ret = await asyncio.wait_for(waiter, self._answer_wait_s())
+                ret = await clock.wait_for(waiter, self._answer_wait_s())
             except asyncio.TimeoutError:
                 if not self.feed.connected:
                     raise LinkError(f"{self.vehicle_id}: {command}: link lost") from None
@@ -367,7 +368,7 @@ class CrazyflieDriver(Driver):
         if future is None:
             raise LinkError(f"{self.vehicle_id}: set_velocity: link closed")
         try:
-            await asyncio.wait_for(asyncio.wrap_future(future), self.opts.command_timeout_s)
+            await clock.wait_for(asyncio.wrap_future(future), self.opts.command_timeout_s)
         except asyncio.TimeoutError:
             raise LinkError(f"{self.vehicle_id}: set_velocity: not sent within "
                             f"{self.opts.command_timeout_s:g} s") from None

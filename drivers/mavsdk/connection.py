@@ -14,6 +14,7 @@ import socket
 import re
 from concurrent.futures import ThreadPoolExecutor
 
+from hail import clock
 from hail.errors import ConfigError, LinkError
 
 from .results import bounded
@@ -130,7 +131,7 @@ class Connection:
             self._opening = asyncio.ensure_future(self._open())
         opening = self._opening
         try:
-            await asyncio.wait_for(asyncio.shield(opening), timeout_s)
+            await clock.wait_for(asyncio.shield(opening), timeout_s)
         except asyncio.TimeoutError:
             raise LinkError(f"{self.url}: MAVSDK did not open the connection within {timeout_s:g} s") from None
         except LinkError:

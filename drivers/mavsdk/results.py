@@ -10,6 +10,7 @@ from __future__ import annotations
 import asyncio
 from typing import Awaitable, TypeVar
 
+from hail import clock
 from hail.errors import CommandRejected, DriverError, HailError, LinkError, Reason
 
 T = TypeVar("T")
@@ -73,6 +74,6 @@ def translate(exc: BaseException, command: str, vehicle_words: str = "", param_s
 async def bounded(awaitable: Awaitable[T], timeout_s: float, command: str) -> T:
     """Await a MAVSDK call for at most ``timeout_s``; its own errors are left for ``translate``."""
     try:
-        return await asyncio.wait_for(awaitable, timeout_s)
+        return await clock.wait_for(awaitable, timeout_s)
     except asyncio.TimeoutError:
         raise LinkError(f"{command}: no answer within {timeout_s:g} s") from None

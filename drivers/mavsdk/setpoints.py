@@ -71,7 +71,7 @@ class SetpointStream:
     async def send_now(self, reference: Reference) -> None:
         """Adopt ``reference`` and send its setpoint at once (errors are the caller's)."""
         self.reference = reference
-        await asyncio.wait_for(self._send(reference, clock.now()), self.call_timeout_s)
+        await clock.wait_for(self._send(reference, clock.now()), self.call_timeout_s)
 
     def start(self) -> None:
         if not self.running:
@@ -86,8 +86,10 @@ class SetpointStream:
 
     async def stop(self) -> None:
         task = self.cancel()
-        if task is not None:
-            await asyncio.gather(task, return_exceptions=True)
+        if task is not None:  # bounded: a send stuck in MAVSDK must not hold up a hold or a close
+            done, _ = await asyncio.wait({task}, timeout=self.call_timeout_s)
+            if not done:
+                log.warning("setpoint stream still ending after %g s; left to finish", self.call_timeout_s)
 
     async def _run(self) -> None:
         next_s = clock.now()
@@ -98,7 +100,7 @@ class SetpointStream:
             if ref is None:
                 continue
             try:
-                await asyncio.wait_for(self._send(ref, clock.now()), self.call_timeout_s)
+                await clock.wait_for(self._send(ref, clock.now()), self.call_timeout_s)
             except asyncio.CancelledError:
                 raise
             except Exception as exc:  # a lost setpoint is repeated by the next tick

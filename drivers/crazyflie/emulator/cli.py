@@ -14,6 +14,7 @@ import math
 import signal
 import sys
 
+from hail import clock as hail_clock
 from hail.types import Vec3
 
 from .link import Faults
@@ -166,7 +167,7 @@ async def serve(node_configs: list[NodeConfig], duration_s: float | None = None,
             await mocap.start()
             print(f"mocap to udp://127.0.0.1:{mocap_port} at {mocap_rate_hz:g} Hz", file=out, flush=True)
         try:
-            await asyncio.wait_for(stop.wait(), duration_s)
+            await hail_clock.wait_for(stop.wait(), duration_s)
         except TimeoutError:
             pass
         return 0

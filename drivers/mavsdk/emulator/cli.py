@@ -21,6 +21,7 @@ import sys
 
 from pymavlink.dialects.v20 import common as mav
 
+from hail import clock as hail_clock
 from hail.frames import Frame
 from hail.types import Geodetic, Vec3
 
@@ -308,7 +309,7 @@ async def serve(node_configs: list[NodeConfig], duration_s: float | None = None,
             print(f"px4 sysid {cfg.sysid}: udp {host}:{port} -> 127.0.0.1:{cfg.remote_port}, "
                   f"origin {o.lat_deg:.7f},{o.lon_deg:.7f},{o.alt_m:.2f}", file=out, flush=True)
         try:
-            await asyncio.wait_for(stop.wait(), duration_s)
+            await hail_clock.wait_for(stop.wait(), duration_s)
         except asyncio.TimeoutError:
             pass
         return 0
