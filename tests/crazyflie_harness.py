@@ -8,20 +8,16 @@ UDP driver binds an ephemeral port of its own, which must not land on the emulat
 
 from __future__ import annotations
 
-import signal
 import socket
-import subprocess
-import sys
-import tempfile
 import threading
 import time
 
-from px4_harness import free_port_range, udp_port_free
+from px4_harness import EmulatorProcess, free_port_range, udp_port_free
 
 __all__ = ["CfClient", "Emulator", "RawLink", "free_port_range", "udp_port_free"]
 
 
-class Emulator:
+class Emulator(EmulatorProcess):
     """A running emulator of ``count`` Crazyflies on ``base_port``..; stdout lines are collected by a thread.
 
     ``close()`` stops it with SIGINT and checks that it exited 0 and left its ports free.
@@ -30,24 +26,8 @@ class Emulator:
     def __init__(self, args: list[str] = (), count: int = 1, base_port: int | None = None):
         self.count = count
         self.base_port = free_port_range(count) if base_port is None else base_port
-        self.err = tempfile.TemporaryFile(mode="w+")
-        self._stderr = ""
-        cmd = [sys.executable, "-m", "hail_drivers.crazyflie.emulator", "--count", str(count),
-               "--base-port", str(self.base_port), *args]
-        self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=self.err, text=True, bufsize=1)
-        self.lines: list[str] = []
-        self._reader = threading.Thread(target=self._read, daemon=True)
-        self._reader.start()
-        deadline = time.monotonic() + 10
-        while sum(line.startswith("crazyflie ") for line in self.lines) < count:
-            if self.proc.poll() is not None or time.monotonic() > deadline:
-                self.stop()
-                raise AssertionError(f"emulator did not start: {self.lines} {self.stderr}")
-            time.sleep(0.01)
-
-    def _read(self):
-        for line in self.proc.stdout:
-            self.lines.append(line.rstrip("\n"))
+        super().__init__("hail_drivers.crazyflie.emulator",
+                         ["--count", str(count), "--base-port", str(self.base_port), *args], "crazyflie ", count)
 
     def uri(self, i: int = 0) -> str:
         return f"udp://127.0.0.1:{self.base_port + i}"
@@ -55,28 +35,6 @@ class Emulator:
     @property
     def ports(self) -> list[int]:
         return [self.base_port + i for i in range(self.count)]
-
-    @property
-    def stderr(self) -> str:
-        if self.err.closed:
-            return self._stderr
-        self.err.seek(0)
-        return self.err.read()
-
-    def stop(self, sig=signal.SIGINT) -> int:
-        if self.proc.poll() is None:
-            self.proc.send_signal(sig)
-            try:
-                self.proc.wait(10)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(5)
-        self._reader.join(5)
-        self.proc.stdout.close()
-        if not self.err.closed:
-            self._stderr = self.stderr
-            self.err.close()
-        return self.proc.returncode
 
     def close(self) -> None:
         rc = self.stop()

@@ -57,19 +57,21 @@ def free_port_range(n: int) -> int:
     raise RuntimeError("no free UDP ports on 127.0.0.1")
 
 
-class Emulator:
-    """A running ``python -m hail_drivers.mavsdk.emulator`` process; its stdout lines are collected by a thread."""
+class EmulatorProcess:
+    """A running ``python -m MODULE ...`` emulator; its stdout lines are collected by a thread. It counts as
+    started once ``count`` lines begin with ``ready_prefix`` (one per vehicle, as each socket is bound)."""
 
-    def __init__(self, args: list[str], count: int = 1):
+    def __init__(self, module: str, args: list[str], ready_prefix: str, count: int = 1):
         self.err = tempfile.TemporaryFile(mode="w+")
+        self._stderr = ""
         self.started_s = time.monotonic()  # the emulator's clock starts a little later (its imports)
-        self.proc = subprocess.Popen([sys.executable, "-m", "hail_drivers.mavsdk.emulator", *args], stdout=subprocess.PIPE,
+        self.proc = subprocess.Popen([sys.executable, "-m", module, *args], stdout=subprocess.PIPE,
                                      stderr=self.err, text=True, bufsize=1)
         self.lines: list[str] = []
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
         deadline = time.monotonic() + 10
-        while sum(line.startswith("px4 sysid") for line in self.lines) < count:
+        while sum(line.startswith(ready_prefix) for line in self.lines) < count:
             if self.proc.poll() is not None or time.monotonic() > deadline:
                 self.stop()
                 raise AssertionError(f"emulator did not start: {self.lines} {self.stderr}")
@@ -100,3 +102,10 @@ class Emulator:
             self._stderr = self.stderr
             self.err.close()
         return self.proc.returncode
+
+
+class Emulator(EmulatorProcess):
+    """A running ``python -m hail_drivers.mavsdk.emulator`` process."""
+
+    def __init__(self, args: list[str], count: int = 1):
+        super().__init__("hail_drivers.mavsdk.emulator", args, "px4 sysid", count)
