@@ -11,7 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from . import clock
-from .types import State, Vec3
+from .types import State, Vec3, fast_constructor
 
 
 @dataclass(frozen=True)
@@ -27,6 +27,9 @@ class Command:
                       horizontal_m: float | None = None, vertical_m: float | None = None) -> State:
         return await self._agent.arrived(self.target, tolerance_m, timeout_s,
                                          horizontal_m=horizontal_m, vertical_m=vertical_m)
+
+
+_new_command = fast_constructor(Command)
 
 
 class MobilityAgent:
@@ -70,19 +73,19 @@ class MobilityAgent:
     async def goto(self, point, speed_m_s: float | None = None) -> Command:
         """Fly straight to ``point`` (local ENU metres) at ``speed_m_s``."""
         v = self._v
-        await v.run_algorithm("goto", lambda: v.orders.goto(point, speed_m_s))
-        return Command(self, "goto", v.target, clock.now())  # == v.state.time_s, without building a State
+        await v.run_algorithm("goto", v.orders.goto, point, speed_m_s)
+        return _new_command(self, "goto", v.target, clock.now())  # == v.state.time_s, without building a State
 
     async def set_velocity(self, velocity) -> None:
         v = self._v
-        await v.run_algorithm("set_velocity", lambda: v.orders.set_velocity(velocity))
+        await v.run_algorithm("set_velocity", v.orders.set_velocity, velocity)
 
     async def hold(self) -> None:
         await self._v.run_algorithm("hold", self._v.orders.hold)
 
     async def takeoff(self, altitude_m: float) -> None:
         v = self._v
-        await v.run_algorithm("takeoff", lambda: v.orders.takeoff(altitude_m))
+        await v.run_algorithm("takeoff", v.orders.takeoff, altitude_m)
 
     async def land(self) -> None:
         await self._v.run_algorithm("land", self._v.orders.land)

@@ -7,8 +7,10 @@ configured geodetic origin unless a name says otherwise.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
-from typing import NamedTuple
+from dataclasses import dataclass, field, fields, replace
+from typing import Callable, NamedTuple, TypeVar
+
+T = TypeVar("T")
 
 
 class Vec3(NamedTuple):
@@ -111,3 +113,21 @@ class State:
 
     def evolve(self, **changes) -> "State":
         return replace(self, **changes)
+
+
+def fast_constructor(cls: type[T]) -> Callable[..., T]:
+    """``cls(*values)`` (all fields, positionally) for a frozen dataclass, without the field-by-field
+    ``object.__setattr__`` of its generated ``__init__`` (half its cost, on objects built for every
+    sample or command). The same object results: it needs a ``__dict__`` and no ``__post_init__``;
+    for any other class this returns ``cls`` itself."""
+    if hasattr(cls, "__slots__") or hasattr(cls, "__post_init__"):
+        return cls
+    names = tuple(f.name for f in fields(cls))
+    new, set_dict = object.__new__, object.__setattr__
+
+    def construct(*values) -> T:
+        obj = new(cls)
+        set_dict(obj, "__dict__", dict(zip(names, values)))
+        return obj
+
+    return construct

@@ -33,7 +33,7 @@ from .orders import Order, Orders
 from .safety_monitor import SafetyMonitor, SafetySettings
 from .slot import CommandSlot
 from .streams import Broadcast
-from .types import State, Telemetry, Vec3
+from .types import State, Telemetry, Vec3, fast_constructor
 from .vloop import running_loop
 
 EventSink = Callable[[str, dict], None]
@@ -50,20 +50,7 @@ def _no_events(kind: str, record: dict) -> None:
     pass
 
 
-_STATE_FIELDS = tuple(State.__dataclass_fields__)
-
-
-def _state_init(*values) -> State:
-    """``State(*values)`` without the frozen dataclass's field-by-field ``__setattr__`` (half its cost;
-    a State is built for every sample someone follows). The same object: ``State`` has no slots and
-    no ``__post_init__``; if it ever gets either, its own constructor is used."""
-    state = object.__new__(State)
-    object.__setattr__(state, "__dict__", dict(zip(_STATE_FIELDS, values)))
-    return state
-
-
-if hasattr(State, "__slots__") or hasattr(State, "__post_init__"):
-    _state_init = State  # noqa: F811
+_state_init = fast_constructor(State)
 
 
 def _expire(fut: asyncio.Future, expired: list) -> None:
@@ -103,7 +90,7 @@ class Vehicle:
         self.fence_guard = FenceGuard(self)
         self._background: set[asyncio.Task] = set()  # safety holds; awaited at close
         self._states: Broadcast[State] = Broadcast()
-        self._waiters: list[tuple[Callable[[State], bool], asyncio.Future]] = []  # wait_until's, in order
+        self._waiters: list[tuple[Callable, asyncio.Future, bool]] = []  # _wait's (predicate, future, on_position)
         self._pump_task: asyncio.Task | None = None
         self._watchdog: asyncio.TimerHandle | None = None
         self._samples = False  # does the driver compute exact state on demand?
@@ -169,6 +156,12 @@ class Vehicle:
             self.target, reason is not Reason.LINK_LOST, age_s, self.frame,
         )
 
+    def _cached_state(self, tel: Telemetry, now_s: float) -> State:
+        """The State of sample ``tel`` at ``now_s``, kept as what ``state`` returns at this instant."""
+        state = self._make_state(tel, now_s)
+        self._state_cache = (tel, now_s, self.target, self.gate.on, state)
+        return state
+
     def _telemetry_now(self) -> Telemetry | None:
         if self._samples and self._tel is not None and self._tel.connected:
             return self.driver.sample() or self._tel
@@ -196,9 +189,7 @@ class Vehicle:
         c = self._state_cache  # algorithms read state several times per instant
         if c is not None and c[0] is tel and c[1] == now_s and c[2] is self.target and c[3] == self.gate.on:
             return c[4]
-        state = self._make_state(tel, now_s)
-        self._state_cache = (tel, now_s, self.target, self.gate.on, state)
-        return state
+        return self._cached_state(tel, now_s)
 
     def states(self):
         """A stream of every state from now on (own queue per subscriber)."""
@@ -245,14 +236,16 @@ class Vehicle:
 
     def _on_telemetry(self, tel: Telemetry) -> None:
         self._tel = tel
-        if self._states.subscribers or self._waiters or self._listening():  # a State only for someone to see
-            now_s = clock.now()
-            state = self._make_state(tel, now_s)
-            self._state_cache = (tel, now_s, self.target, self.gate.on, state)
+        now_s = clock.now()
+        listening = self._listening()
+        state = None
+        if self._states._subs or listening:  # a State only for someone to see
+            state = self._cached_state(tel, now_s)
             self._states.publish(state)
-            if self._waiters:
-                self._wake_waiters(state)
-            self._emit("state", {"vehicle": self.id, "state": state})
+            if listening:
+                self._emit("state", {"vehicle": self.id, "state": state})
+        if self._waiters:  # (those that look at the position only build no State for a sample that fails them)
+            self._wake_waiters(tel, now_s, state)
         if not self._samples:
             if self._watchdog is not None:
                 self._watchdog.cancel()
@@ -260,7 +253,11 @@ class Vehicle:
                 self.max_telemetry_age_s * 1.001, self._check_readiness
             )
         if self.gate.on:
-            self._judge(*self._readiness_of(tel, clock.now()))
+            reason, detail = self._readiness_of(tel, now_s)
+            if reason is None and self._hold_off_timer is None:
+                self._hold_off.reset()  # what _judge does for a ready vehicle with no hold-off running
+            else:
+                self._judge(reason, detail)
         if self.safety_monitor is not None:
             self.safety_monitor.on_sample(tel)
 
@@ -351,8 +348,9 @@ class Vehicle:
     def _log_command(self, path: str, command: str, accepted: bool, reason: Reason | None, detail: str,
                      args: dict | None = None) -> None:
         self.counts["accepted" if accepted else "cancelled" if reason is Reason.CANCELLED else "rejected"] += 1
-        self._emit("command", {"vehicle": self.id, "path": path, "command": command, "accepted": accepted,
-                               "reason": reason.value if reason else None, "detail": detail, **(args or {})})
+        if self._listening():  # the record only for someone to see
+            self._emit("command", {"vehicle": self.id, "path": path, "command": command, "accepted": accepted,
+                                   "reason": reason.value if reason else None, "detail": detail, **(args or {})})
 
     def _reject(self, path: str, exc: CommandRejected, args: dict | None = None) -> CommandRejected:
         if not getattr(exc, "_logged", False):  # once, whichever layer sees it first
@@ -385,16 +383,15 @@ class Vehicle:
             self.last_motion, self.last_motion_args = command, order.args
         self._log_command(path, command, True, None, "", order.args)
 
-    async def run_algorithm(self, command: str, build: Callable[[], Order]) -> None:
-        """The algorithm path: gate, checks and bounds, then the order as a pending command."""
+    async def run_algorithm(self, command: str, build: Callable[..., Order], *args) -> None:
+        """The algorithm path: gate, checks and bounds, then the order ``build(*args)`` as a pending command."""
         try:
-            refusal = self.gate.refusal(command)
-            if refusal is not None:
-                raise refusal
+            if not self.gate.on:
+                raise self.gate.refusal(command)
             reason, detail = self.readiness()
             if reason is not None:
                 raise CommandRejected(reason, detail, command)
-            order = build()
+            order = build(*args)
         except CommandRejected as exc:
             raise self._reject("algorithm", exc) from None
         try:
@@ -460,22 +457,31 @@ class Vehicle:
         each state as it is published, and the waiting task wakes once, with the state that holds.
         The deadline is scheduled exactly as ``asyncio.timeout`` would (the same instant, call_soon
         when already due) and wins a tie with a matching state, as it would."""
-        limit_s = as_timeout(timeout_s, "seconds", "timeout")
+        return await self._wait(predicate, as_timeout(timeout_s, "seconds", "timeout"), False)
+
+    async def _wait(self, predicate: Callable, limit_s: float | None, on_position: bool) -> State:
+        """``wait_until``; with ``on_position`` the predicate is tried on the position alone, and a State
+        is built only for the sample that satisfies it (an arrival wait sees every sample)."""
         loop = running_loop()
         fut = loop.create_future()
         expired: list[bool] = []
         timer = None
         if limit_s is not None:
-            when = loop.time() + limit_s
-            timer = (loop.call_soon(_expire, fut, expired) if when <= loop.time()
+            now_s = loop.time()
+            when = now_s + limit_s
+            timer = (loop.call_soon(_expire, fut, expired) if when <= now_s
                      else loop.call_at(when, _expire, fut, expired))
         try:
-            s = self.state
-            if predicate(s):
-                return s
+            if on_position:
+                if predicate(self.position):
+                    return self.state
+            else:
+                s = self.state
+                if predicate(s):
+                    return s
             if self._states.closed:
                 raise LinkError(f"{self.id}: telemetry ended")
-            waiter = (predicate, fut)
+            waiter = (predicate, fut, on_position)
             self._waiters.append(waiter)
             try:
                 s = await fut
@@ -490,17 +496,26 @@ class Vehicle:
             if timer is not None and not expired:
                 timer.cancel()
 
-    def _wake_waiters(self, state: State | None) -> None:
-        """Each waiter whose predicate ``state`` satisfies wakes with it (None: telemetry ended)."""
-        for predicate, fut in tuple(self._waiters):
+    def _wake_waiters(self, tel: Telemetry | None, now_s: float = 0.0, state: State | None = None) -> None:
+        """Each waiter whose predicate the sample ``tel`` (its State: ``state``, built here if None and
+        needed) satisfies wakes with that State; ``tel`` None: telemetry ended, every waiter wakes with None."""
+        for predicate, fut, on_position in tuple(self._waiters):
             if fut.done():
                 continue
-            if state is None:
+            if tel is None:
                 fut.set_result(None)
                 continue
             try:
-                if predicate(state):
-                    fut.set_result(state)
+                if on_position:
+                    if predicate(tel.position):
+                        if state is None:
+                            state = self._cached_state(tel, now_s)
+                        fut.set_result(state)
+                else:
+                    if state is None:
+                        state = self._cached_state(tel, now_s)
+                    if predicate(state):
+                        fut.set_result(state)
             except Exception as exc:  # the waiting task raises it, as if it had tried the state itself
                 fut.set_exception(exc)
 
@@ -509,24 +524,30 @@ class Vehicle:
         """Within ``horizontal_m`` of ``target`` horizontally and ``vertical_m`` vertically; ``tolerance_m``
         sets both. The defaults allow for a GPS altitude estimate that wanders by tenths of a metre."""
         goal = as_vec3(target, "target", "arrived") if target is not None else self.target
-        def tolerance(value, name: str, otherwise):
-            return otherwise if value is None else as_positive(value, name, "arrived", allow_zero=True)
-
-        both_m = tolerance(tolerance_m, "tolerance_m", None)
-        h_m = tolerance(horizontal_m, "horizontal_m", ARRIVAL_HORIZONTAL_M if both_m is None else both_m)
-        v_m = tolerance(vertical_m, "vertical_m", ARRIVAL_VERTICAL_M if both_m is None else both_m)
+        if tolerance_m is not None:
+            h_m = v_m = _tolerance(tolerance_m, "tolerance_m")
+        else:
+            h_m = v_m = None
+        h_m = (ARRIVAL_HORIZONTAL_M if h_m is None else h_m) if horizontal_m is None \
+            else _tolerance(horizontal_m, "horizontal_m")
+        v_m = (ARRIVAL_VERTICAL_M if v_m is None else v_m) if vertical_m is None \
+            else _tolerance(vertical_m, "vertical_m")
         timeout_s = as_timeout(timeout_s, "timeout_s", "arrived")
         if goal is None:
             raise CommandRejected(Reason.INVALID, "no target to arrive at", "arrived")
         h2_m2 = h_m * h_m
+        gx, gy, gz = goal
 
-        def there(s: State) -> bool:
-            p = s.position
-            dx, dy = p.x - goal.x, p.y - goal.y
-            return dx * dx + dy * dy <= h2_m2 and abs(p.z - goal.z) <= v_m
+        def there(p: Vec3) -> bool:
+            dx, dy = p.x - gx, p.y - gy
+            return dx * dx + dy * dy <= h2_m2 and abs(p.z - gz) <= v_m
 
         try:
-            return await self.wait_until(there, timeout_s)
+            return await self._wait(there, timeout_s, True)
         except WaitTimeout:
             raise ArrivalTimeout(f"{self.id} did not reach {tuple(round(c, 2) for c in goal)} "
                                  f"within {timeout_s:g} s") from None
+
+
+def _tolerance(value, name: str) -> float:
+    return as_positive(value, name, "arrived", allow_zero=True)
