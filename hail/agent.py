@@ -25,8 +25,9 @@ class Command:
 
     async def arrived(self, tolerance_m: float | None = None, timeout_s: float | None = None, *,
                       horizontal_m: float | None = None, vertical_m: float | None = None) -> State:
-        return await self._agent.arrived(self.target, tolerance_m, timeout_s,
-                                         horizontal_m=horizontal_m, vertical_m=vertical_m)
+        v = self._agent._v  # MobilityAgent.arrived, one coroutine less (this sits on every leg)
+        return await v.gate.pending("arrived", v.arrived(self.target, tolerance_m, timeout_s,
+                                                         horizontal_m=horizontal_m, vertical_m=vertical_m))
 
 
 _new_command = fast_constructor(Command)

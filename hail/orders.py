@@ -70,9 +70,12 @@ class Orders:
         fence = v.bounds.geofence
         if fence is None or here is None:
             return
-        velocity = v.state.velocity
-        accel = accel_m_s2(v.driver, max(velocity.norm(), speed))
-        if accel is None or velocity.norm() == 0:
+        velocity = v._telemetry_now().velocity  # what ``v.state.velocity`` is (``here`` is known), no State built
+        speed_now = velocity.norm()
+        if speed_now == 0:  # at rest: nothing to brake from
+            return
+        accel = accel_m_s2(v.driver, max(speed_now, speed))
+        if accel is None:
             return
         motion = plan_goto(0.0, here, velocity, target, speed, accel)
         points = [seg.p0 for seg in motion.segments] + [target]
@@ -85,7 +88,7 @@ class Orders:
                 far = max(points, key=lambda p: p.dist(target))
                 raise CommandRejected(
                     Reason.OUT_OF_BOUNDS, f"path to {_fmt(target)} leaves the geofence: braking from "
-                    f"{velocity.norm():.2f} m/s carries the vehicle to {_fmt(far)}", "goto")
+                    f"{speed_now:.2f} m/s carries the vehicle to {_fmt(far)}", "goto")
 
     def _speed_bound(self) -> float:
         """What an argument may ask for: beyond a configured limit the bounds say SPEED_LIMIT (or clip);

@@ -55,29 +55,45 @@ class CommandSlot:
             self._waiting.discard(ticket)
             self._wake()
 
-    async def run(self, ticket: int, command: str, call: Awaitable[T], motion: bool = True) -> T:
-        """Carry out ``call`` when ``ticket``'s turn comes; ``CommandCancelled`` if superseded first."""
-        try:
-            while self._running is not None or (len(self._waiting) > 1 and min(self._waiting) != ticket):
-                if motion and ticket < self._latest_motion:
-                    raise CommandCancelled("superseded before it was sent", command, Reason.CANCELLED)
-                if self._turn is None:
-                    self._turn = asyncio.Event()
-                await self._turn.wait()
-            if motion and ticket < self._latest_motion:
-                raise CommandCancelled("superseded before it was sent", command, Reason.CANCELLED)
-        except BaseException:
-            if asyncio.iscoroutine(call):
-                call.close()  # never started: no "never awaited" warning
-            self.release(ticket)
-            raise
+    def enter_now(self, ticket: int, command: str, motion: bool = True) -> bool:
+        """Start ``ticket`` at once if its turn has come (nothing running, no earlier ticket waiting,
+        not superseded): the common case, with no coroutine of its own. The caller awaits its call,
+        then calls ``leave``. False: it must ``run`` instead."""
+        if self._running is not None or (motion and ticket < self._latest_motion) or \
+                (len(self._waiting) > 1 and min(self._waiting) != ticket):
+            return False
         self._waiting.discard(ticket)
         self._running = (ticket, current_task(), motion, command)
+        return True
+
+    def leave(self) -> None:
+        """The running command is done (whatever its outcome): the next may start."""
+        self._running = None
+        self._wake()
+
+    async def run(self, ticket: int, command: str, call: Awaitable[T], motion: bool = True) -> T:
+        """Carry out ``call`` when ``ticket``'s turn comes; ``CommandCancelled`` if superseded first."""
+        if not self.enter_now(ticket, command, motion):
+            try:
+                while self._running is not None or (len(self._waiting) > 1 and min(self._waiting) != ticket):
+                    if motion and ticket < self._latest_motion:
+                        raise CommandCancelled("superseded before it was sent", command, Reason.CANCELLED)
+                    if self._turn is None:
+                        self._turn = asyncio.Event()
+                    await self._turn.wait()
+                if motion and ticket < self._latest_motion:
+                    raise CommandCancelled("superseded before it was sent", command, Reason.CANCELLED)
+            except BaseException:
+                if asyncio.iscoroutine(call):
+                    call.close()  # never started: no "never awaited" warning
+                self.release(ticket)
+                raise
+            self._waiting.discard(ticket)
+            self._running = (ticket, current_task(), motion, command)
         try:
             return await call
         finally:
-            self._running = None
-            self._wake()
+            self.leave()
 
     def _wake(self) -> None:
         if self._turn is not None:

@@ -364,9 +364,16 @@ class Vehicle:
         command = order.command
         if ticket is None:
             ticket = self._slot.take(command, order.motion)
-        turn = self._slot.run(ticket, command, order.call, order.motion)
+        slot = self._slot
         try:
-            await (turn if guarded else self._canceller.guard(command, turn))
+            if slot.enter_now(ticket, command, order.motion):  # its turn already: no coroutine for the wait
+                try:
+                    await (order.call if guarded else self._canceller.guard(command, order.call))
+                finally:
+                    slot.leave()
+            else:
+                turn = slot.run(ticket, command, order.call, order.motion)
+                await (turn if guarded else self._canceller.guard(command, turn))
         except CommandRejected as exc:
             exc.command = exc.command or command
             raise self._reject(path, exc, order.args) from None
