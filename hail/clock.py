@@ -17,7 +17,7 @@ from asyncio.futures import _set_result_unless_cancelled
 
 from .commands import as_number, as_timeout
 from .errors import CommandRejected, Reason, WaitTimeout
-from .vloop import running, running_loop
+from .vloop import running
 
 _EPOCH_ATTR = "_hail_epoch_s"  # kept on the loop object itself: read on every now()
 
@@ -46,13 +46,14 @@ def _finite(value, name: str, command: str) -> float:
     return v
 
 
-async def _sleep(delay_s: float) -> None:
-    """``asyncio.sleep(delay_s)``, step for step (the same timer, the same wake-up), but for the loop
-    lookup, which is cheap here on a virtual loop."""
+async def sleep(seconds: float) -> None:
+    """``asyncio.sleep(seconds)``, step for step (the same timer, the same wake-up), but for the loop
+    lookup, which is cheap here on a virtual loop; a negative sleep is ``sleep(0)``."""
+    delay_s = _finite(seconds, "seconds", "sleep")
     if delay_s <= 0:
         await asyncio.sleep(0)
         return
-    loop = running_loop()
+    loop = running.loop or asyncio.get_running_loop()
     future = loop.create_future()
     handle = loop.call_later(delay_s, _set_result_unless_cancelled, future, None)
     try:
@@ -61,13 +62,9 @@ async def _sleep(delay_s: float) -> None:
         handle.cancel()
 
 
-async def sleep(seconds: float) -> None:
-    await _sleep(max(0.0, _finite(seconds, "seconds", "sleep")))
-
-
 async def sleep_until(t_s: float) -> None:
     """Sleep until ``now()`` reaches ``t_s``."""
-    await _sleep(max(0.0, _finite(t_s, "t_s", "sleep_until") - now()))
+    await sleep(max(0.0, _finite(t_s, "t_s", "sleep_until") - now()))  # finite: sleep's check passes
 
 
 class timeout:

@@ -23,7 +23,9 @@ falls behind is re-anchored rather than let race to catch up.
 from __future__ import annotations
 
 import asyncio
+import contextvars
 import ctypes
+import functools
 import heapq
 import itertools
 import math
@@ -32,6 +34,7 @@ import selectors
 import signal
 import threading
 import time
+from asyncio import format_helpers
 
 from .errors import DeadlockError, LivelockError
 
@@ -53,9 +56,12 @@ def running_loop() -> asyncio.AbstractEventLoop:
     return running.loop or asyncio.get_running_loop()
 
 
+_current_tasks = asyncio.tasks._current_tasks  # what asyncio.current_task(loop) reads (Python on 3.11)
+
+
 def current_task() -> asyncio.Task | None:
     """``asyncio.current_task()``, without its ``get_running_loop()`` when a virtual loop runs here."""
-    return asyncio.current_task(running.loop or asyncio.get_running_loop())
+    return _current_tasks.get(running.loop or asyncio.get_running_loop())
 
 _POLL_EVERY = 64  # busy iterations (and clock advances) between real polls of the file descriptors
 _MAX_SELECT_S = 24 * 3600.0  # asyncio's MAXIMUM_SELECT_TIMEOUT: one advance jumps at most this far
@@ -66,6 +72,42 @@ LIVELOCK_AFTER_S = 20.0  # wall seconds without the virtual clock advancing: far
 _SIGNAL_BUSY_S = 1.0  # a signal arriving while one callback has run this long interrupts that callback
 _PACED_WAIT_S = 0.1  # paced: one real wait at most this long, so the watchdogs see the clock move
 _PACED_MAX_LAG_S = 0.5  # paced: wall seconds behind schedule after which the pace is re-anchored
+
+
+_new_handle = object.__new__  # a handle without Handle.__init__'s frame and get_debug() call
+_copy_context = contextvars.copy_context
+
+
+class _TimerHandle(asyncio.TimerHandle):
+    """``asyncio.TimerHandle`` with a cancel that, outside debug mode, does the same bookkeeping
+    (the loop's cancelled-timer count, the dropped callback) without three nested calls."""
+
+    __slots__ = ()
+
+    def cancel(self):
+        if self._cancelled:
+            return
+        loop = self._loop
+        if loop._debug:  # asyncio's own path: it keeps the handle's repr for the slow-callback log
+            super().cancel()
+            return
+        if self._scheduled:  # BaseEventLoop._timer_handle_cancelled
+            loop._timer_cancelled_count += 1
+        self._cancelled = True
+        self._callback = None
+        self._args = None
+
+
+_TimerHandle.__name__ = "TimerHandle"  # what a handle's repr shows
+
+
+def _callback_failed(handle: asyncio.Handle, exc: BaseException) -> None:
+    """What ``Handle._run`` does when its callback raises (the loop runs handles inline)."""
+    cb = format_helpers._format_callback_source(handle._callback, handle._args)
+    context = {"message": f"Exception in callback {cb}", "exception": exc, "handle": handle}
+    if handle._source_traceback:
+        context["source_traceback"] = handle._source_traceback
+    handle._loop.call_exception_handler(context)
 
 
 class _Pacer:
@@ -90,9 +132,9 @@ class _Pacer:
         events = real.select(max(0.0, wait_s))
         allowed_v = v0 + (time.monotonic() - wall0) * self.rate
         if allowed_v >= target_v:
-            loop._advance(timeout_s)  # lands exactly on the timer's deadline
+            loop._advance(timeout_s, time.monotonic())  # lands exactly on the timer's deadline
         elif allowed_v > now_v:
-            loop._advance(allowed_v - now_v)
+            loop._advance(allowed_v - now_v, time.monotonic())
         else:
             loop._progress_wall_s = time.monotonic()
         return events
@@ -137,7 +179,7 @@ class _VirtualSelector(selectors.BaseSelector):
         if timeout > 0:
             if self._loop.pacer is not None:
                 return self._loop.pacer.wait(self._loop, self._real, timeout)
-            self._loop._advance(timeout)
+            self._loop._advance(timeout, time.monotonic())
             return self._real.select(0)
         self._loop._unstick()
         # Callbacks are ready: poll the real selector (signals, other threads) only now and
@@ -167,6 +209,11 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         self._timer_seq = itertools.count()  # ties in the timer heap go in scheduling order
         super().__init__(selector=_VirtualSelector(self, deadlock_grace_s))
         self.virtual = True
+        # C-level callables in place of three one-line methods: every Future and Task asks the loop
+        # get_debug() from C, and a Python method called from C costs a full interpreter entry.
+        self.get_debug = functools.partial(getattr, self, "_debug")
+        self.time = functools.partial(getattr, self, "_virtual_now_s")
+        self.create_future = functools.partial(asyncio.Future, loop=self)
         if rate is not None:
             try:
                 self.pacer = _Pacer(rate)
@@ -190,6 +237,27 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         float compare in C instead of ``TimerHandle.__lt__`` in Python, ties in scheduling order."""
         if when is None:
             raise TypeError("when cannot be None")
+        if self._debug or self._closed:
+            timer = self._checked_call_at(when, callback, args, context)
+            if timer._source_traceback:  # it ends at the caller, as asyncio's does
+                del timer._source_traceback[-1]
+            return timer
+        # TimerHandle(when, callback, args, self, context) outside debug mode, field for field
+        timer = _new_handle(_TimerHandle)
+        timer._context = _copy_context() if context is None else context
+        timer._loop = self
+        timer._callback = callback
+        timer._args = args
+        timer._cancelled = False
+        timer._repr = None
+        timer._source_traceback = None
+        timer._when = when
+        heapq.heappush(self._scheduled, (when, next(self._timer_seq), timer))
+        timer._scheduled = True
+        return timer
+
+    def _checked_call_at(self, when, callback, args, context):
+        """``call_at`` with asyncio's checks and, in debug mode, the handle's source traceback."""
         self._check_closed()
         if self._debug:
             self._check_thread()
@@ -200,6 +268,34 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         heapq.heappush(self._scheduled, (timer._when, next(self._timer_seq), timer))
         timer._scheduled = True
         return timer
+
+    def call_later(self, delay, callback, *args, context=None):
+        """``BaseEventLoop.call_later``, reading the virtual clock directly."""
+        if delay is None:
+            raise TypeError("delay must not be None")
+        timer = self.call_at(self._virtual_now_s + delay, callback, *args, context=context)
+        if timer._source_traceback:
+            del timer._source_traceback[-1]
+        return timer
+
+    def call_soon(self, callback, *args, context=None):
+        """``BaseEventLoop.call_soon``; outside debug mode the ``Handle`` is built and queued here
+        (the same fields, no ``_check_closed``/``_call_soon``/``get_debug`` calls)."""
+        if self._debug or self._closed:
+            handle = super().call_soon(callback, *args, context=context)
+            if handle._source_traceback:  # it ends at the caller, as asyncio's does
+                del handle._source_traceback[-1]
+            return handle
+        handle = _new_handle(asyncio.Handle)
+        handle._context = _copy_context() if context is None else context
+        handle._loop = self
+        handle._callback = callback
+        handle._args = args
+        handle._cancelled = False
+        handle._repr = None
+        handle._source_traceback = None
+        self._ready.append(handle)
+        return handle
 
     def _run_once(self):
         """One iteration, as ``BaseEventLoop._run_once`` does it (on this loop's heap of
@@ -228,19 +324,21 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
 
         ready = self._ready
         selector = self._selector
-        if not (ready or self._stopping) and scheduled \
-                and (timeout := min(max(0, scheduled[0][0] - self._virtual_now_s), _MAX_SELECT_S)) > 0:
+        if not (ready or self._stopping) and scheduled and (timeout := scheduled[0][0] - self._virtual_now_s) > 0:
+            if timeout > _MAX_SELECT_S:
+                timeout = _MAX_SELECT_S
             if self.pacer is not None:  # a real wait on the sockets, as long as the wall allows
                 self._process_events(self.pacer.wait(self, selector._real, timeout))
             else:
-                self._advance(timeout)
+                self._advance(timeout, self._step_wall_s)  # this iteration's wall time: microseconds old
                 selector._advances += 1
                 if selector._advances >= _POLL_EVERY or self._woken:  # a signal or a thread wrote to the self-pipe
                     selector._advances = 0
                     self._woken = False
                     self._process_events(selector._real.select(0))
         elif ready or self._stopping or scheduled:
-            self._unstick()
+            if scheduled and scheduled[0][0] <= self._virtual_now_s:  # else _unstick has nothing to do
+                self._unstick()
             selector._zero_polls += 1
             if selector._zero_polls >= _POLL_EVERY:
                 selector._zero_polls = 0
@@ -261,8 +359,14 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         popleft = ready.popleft
         for _ in range(len(ready)):
             handle = popleft()
-            if not handle._cancelled:
-                handle._run()
+            if handle._cancelled:
+                continue
+            try:  # Handle._run, inline
+                handle._context.run(handle._callback, *handle._args)
+            except (SystemExit, KeyboardInterrupt):
+                raise
+            except BaseException as exc:
+                _callback_failed(handle, exc)
         handle = entry = None  # breaks a cycle when an exception occurs
 
     def run_forever(self):
@@ -311,14 +415,15 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
     def time(self) -> float:
         return self._virtual_now_s
 
-    def _advance(self, dt_s: float) -> None:
+    def _advance(self, dt_s: float, wall_s: float) -> None:
+        """Move the clock ``dt_s`` ahead; ``wall_s`` is the (recent) wall time of this progress."""
         target_s = self._virtual_now_s + dt_s
         # Land exactly on the next timer's deadline so repeated sleeps do not drift.
         scheduled = self._scheduled
         if scheduled and abs(scheduled[0][0] - target_s) < 1e-6:
             target_s = max(target_s, scheduled[0][0])
         self._virtual_now_s = target_s
-        self._progress_wall_s = time.monotonic()
+        self._progress_wall_s = wall_s
         self._unstick()
 
     def _unstick(self) -> None:

@@ -380,3 +380,123 @@ def test_a_run_whose_algorithm_spins_ends_with_a_livelock_error(monkeypatch, tmp
                         "algorithm": {"name": "spin"}, "run": {"duration_s": 60, "seed": 1}})
     result = hail.run(cfg, log_dir=tmp_path)
     assert result.stopped_by == "error" and "livelocked" in result.error
+
+
+# -- the lean paths match asyncio's ------------------------------------------------------
+
+
+HANDLE_FIELDS = ("_callback", "_args", "_cancelled", "_loop", "_source_traceback", "_repr", "_context")
+
+
+def _fields(handle):
+    names = HANDLE_FIELDS + (("_when", "_scheduled") if isinstance(handle, asyncio.TimerHandle) else ())
+    return {name: getattr(handle, name) for name in names}
+
+
+def test_lean_handles_carry_the_fields_asyncio_would_give_them():
+    import contextvars
+
+    loop = new_virtual_loop()
+    try:
+        ctx = contextvars.copy_context()
+        cb = print
+        soon = loop.call_soon(cb, 1, 2, context=ctx)
+        assert type(soon) is asyncio.Handle
+        assert _fields(soon) == _fields(asyncio.Handle(cb, (1, 2), loop, ctx))
+        timer = loop.call_at(3.0, cb, 1, context=ctx)
+        assert isinstance(timer, asyncio.TimerHandle) and repr(timer).startswith("<TimerHandle when=3.0 ")
+        reference = asyncio.TimerHandle(3.0, cb, (1,), loop, ctx)
+        reference._scheduled = True
+        assert _fields(timer) == _fields(reference)
+        later = loop.call_later(2.5, cb)
+        assert later.when() == 2.5 and isinstance(later._context, contextvars.Context)
+        assert repr(soon) == repr(asyncio.Handle(cb, (1, 2), loop, ctx))
+    finally:
+        loop.close()
+
+
+def test_lean_timer_cancel_keeps_the_cancelled_count_as_asyncio_does():
+    loop = new_virtual_loop()
+    try:
+        timers = [loop.call_later(1.0 + i, print) for i in range(3)]
+        timers[0].cancel()
+        timers[0].cancel()  # twice: counted once
+        assert loop._timer_cancelled_count == 1
+        assert timers[0].cancelled() and timers[0]._callback is None and timers[0]._args is None
+        loop.run_until_complete(asyncio.sleep(0))
+        assert loop._timer_cancelled_count == 0 and len(loop._scheduled) == 2  # swept off the heap's top
+        loop.run_until_complete(asyncio.sleep(2.5))  # timers[1] has run: off the heap
+        assert not timers[1]._scheduled
+        timers[1].cancel()
+        assert loop._timer_cancelled_count == 0  # not counted: it was not in the heap
+        timers[2].cancel()
+        assert loop._timer_cancelled_count == 1
+    finally:
+        loop.close()
+
+
+def test_the_loop_answers_get_debug_time_and_create_future_as_its_methods_would():
+    loop = new_virtual_loop()
+    try:
+        assert loop.get_debug() is False
+        loop.set_debug(True)
+        assert loop.get_debug() is True
+        loop.set_debug(False)
+        loop.run_until_complete(asyncio.sleep(4.25))
+        assert loop.time() == VirtualTimeLoop.time(loop) == 4.25
+        fut = loop.create_future()
+        assert type(fut) is asyncio.Future and fut.get_loop() is loop
+    finally:
+        loop.close()
+
+
+def test_debug_mode_keeps_asyncio_checks_and_source_tracebacks():
+    loop = new_virtual_loop()
+    loop.set_debug(True)
+    try:
+        def here():
+            return [loop.call_soon(print), loop.call_later(1, print), loop.call_at(2, print)]
+
+        for handle in here():
+            assert handle._source_traceback[-1].name == "here"  # it ends at the caller
+            assert type(handle) in (asyncio.Handle, asyncio.TimerHandle)
+        timer = loop.call_later(1, print)
+        timer.cancel()
+        assert timer._repr is not None  # debug mode keeps the cancelled handle's repr
+        with pytest.raises(TypeError):
+            loop.call_soon("not callable")
+    finally:
+        loop.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        loop.call_soon(print)
+    with pytest.raises(RuntimeError, match="closed"):
+        loop.call_later(1, print)
+
+
+def test_a_failing_callback_is_reported_as_handle_run_reports_it():
+    loop = new_virtual_loop()
+    seen = []
+    loop.set_exception_handler(lambda lp, context: seen.append(context))
+    try:
+        def boom(x):
+            raise ValueError(x)
+
+        handle = loop.call_soon(boom, 7)
+        ran = []
+        loop.call_soon(ran.append, "next")  # the iteration goes on after the failure
+        loop.run_until_complete(asyncio.sleep(0))
+        assert ran == ["next"] and len(seen) == 1
+        context = seen[0]
+        assert set(context) == {"message", "exception", "handle"} and context["handle"] is handle
+        assert context["message"].startswith("Exception in callback ") and "boom" in context["message"]
+        assert isinstance(context["exception"], ValueError) and context["exception"].args == (7,)
+
+        def stop():
+            raise KeyboardInterrupt
+
+        loop.call_soon(stop)
+        with pytest.raises(KeyboardInterrupt):  # not reported: it stops the loop
+            loop.run_until_complete(loop.create_future())
+        assert len(seen) == 1
+    finally:
+        loop.close()
