@@ -145,20 +145,32 @@ class Flight:
         ground_z = self.ground_z
         if target.z < ground_z:
             target = Vec3(target.x, target.y, ground_z)
-        # Without an acceleration limit the speed jumps to cruise: the current velocity is not needed.
-        p, v = self._start(t_s, velocity=max_accel_m_s2 is not None)
-        motion = plan_goto(t_s, p, v, target, speed_m_s, max_accel_m_s2, stop_at_target)
-        if max_accel_m_s2 is None and p.z > ground_z and target.z > ground_z:
-            # A straight line between two points above the ground stays above it (only a braking
-            # overshoot can dip below the line's ends): the simulator's usual goto skips the search.
-            self.motion, self.touchdown_s = motion, None
-            return motion
-        return self.fly(motion)
+        if max_accel_m_s2 is None:  # the speed jumps to cruise: the current velocity is not needed
+            p = self.motion.position_at(t_s)
+            motion = plan_goto(t_s, p, _STILL, target, speed_m_s, None, stop_at_target)
+            if p.z > ground_z and target.z > ground_z:
+                # A straight line between two points above the ground stays above it (only a braking
+                # overshoot can dip below the line's ends): the simulator's usual goto skips the search.
+                self.motion, self.touchdown_s = motion, None
+                return motion
+            return self.fly(motion)
+        p, v = self._start(t_s)
+        return self.fly(plan_goto(t_s, p, v, target, speed_m_s, max_accel_m_s2, stop_at_target))
 
     def velocity(self, t_s: float, velocity: Vec3, max_accel_m_s2: float | None = None) -> Motion:
         """Fly at ``velocity`` until told otherwise (or until the ground stops it)."""
         if not self.in_air:
             raise Refused("not in air")
+        if max_accel_m_s2 is None:  # the velocity jumps: the current one is not needed
+            velocity = velocity if type(velocity) is Vec3 else Vec3(*velocity)
+            p = self.motion.position_at(t_s)
+            motion = plan_velocity(t_s, p, _STILL, velocity)
+            if velocity.z >= 0.0 and p.z - self.ground_z > 0.0:
+                # until_ground's search, done: one level or climbing segment from above the ground
+                # never meets it (the usual velocity command, flown in a layer)
+                self.motion, self.touchdown_s = motion, None
+                return motion
+            return self.fly(motion)
         p, v = self._start(t_s)
         return self.fly(plan_velocity(t_s, p, v, velocity, max_accel_m_s2))
 
@@ -166,5 +178,5 @@ class Flight:
         """Stop where it is; None on the ground, where there is nothing to stop."""
         if not self.in_air:
             return None
-        p, v = self._start(t_s)
+        p, v = self._start(t_s, velocity=max_accel_m_s2 is not None)  # an instant stop needs no velocity
         return self.fly(plan_hold(t_s, p, v, max_accel_m_s2))

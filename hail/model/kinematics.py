@@ -10,17 +10,20 @@ Motion where it meets the ground.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from hail.types import Vec3
 
 INF = math.inf
 _STILL = Vec3()
+_tuple_new = tuple.__new__  # _tuple_new(Vec3, (x, y, z)) is Vec3(x, y, z) without NamedTuple's Python-level __new__
 
 
-@dataclass(frozen=True, slots=True)
-class Segment:
-    """Constant acceleration ``a`` from ``t0_s`` (at ``p0`` moving at ``v0``) until ``t1_s``."""
+class Segment(NamedTuple):
+    """Constant acceleration ``a`` from ``t0_s`` (at ``p0`` moving at ``v0``) until ``t1_s``.
+
+    A named tuple: immutable, and built at the cost of a tuple (planners build one per phase).
+    """
 
     t0_s: float
     p0: Vec3
@@ -52,43 +55,94 @@ class Segment:
                 Vec3(vx + ax * dt, vy + ay * dt, vz + az * dt))
 
 
-@dataclass(frozen=True, slots=True)
+_NEVER = math.nan  # an instant no reading equals: nothing evaluated yet
+
+
 class Motion:
     """Contiguous segments, earliest first. Before the first one the vehicle is at its start;
-    after a finite last one it stays still at that segment's end."""
+    after a finite last one it stays still at that segment's end.
 
-    segments: tuple[Segment, ...]
+    Immutable (``segments`` is read-only), so the state at the latest instant evaluated is kept:
+    a driver reads its vehicle several times per instant (the sample, then the next command's start).
+    """
 
-    def __post_init__(self):
-        if not self.segments:
+    __slots__ = ("_segments", "_at_s", "_at_p", "_at_v")
+
+    def __init__(self, segments: tuple[Segment, ...]):
+        if not segments:
             raise ValueError("a Motion needs at least one segment")
+        self._segments = segments
+        self._at_s = _NEVER  # the instant of _at_p (and of _at_v, unless that is None)
+        self._at_p: Vec3 | None = None
+        self._at_v: Vec3 | None = None
+
+    @property
+    def segments(self) -> tuple[Segment, ...]:
+        return self._segments
+
+    def __eq__(self, other):
+        if type(other) is not Motion:
+            return NotImplemented
+        return self._segments == other._segments
+
+    def __hash__(self) -> int:
+        return hash((self._segments,))
+
+    def __repr__(self) -> str:
+        return f"Motion(segments={self._segments!r})"
 
     @property
     def start_time_s(self) -> float:
-        return self.segments[0].t0_s
+        return self._segments[0].t0_s
 
     @property
     def end_time_s(self) -> float:
-        last = self.segments[-1]
-        return last.t0_s if math.isinf(last.t1_s) else last.t1_s
+        last = self._segments[-1]
+        t1_s = last.t1_s
+        return last.t0_s if t1_s == INF or t1_s == -INF else t1_s  # math.isinf, without the call
 
     def _segment(self, t_s: float, left: bool) -> Segment:
         # Plans hold a handful of segments: a backwards scan beats bisect with a key.
-        segments = self.segments
+        segments = self._segments
         for seg in reversed(segments):
             if seg.t0_s < t_s or (not left and seg.t0_s == t_s):
                 return seg
         return segments[0]
 
+    def _evaluate(self, t_s: float, with_velocity: bool) -> tuple[Vec3, Vec3 | None]:
+        """Position (and velocity) at ``t_s``: ``Segment.state_at`` of ``_segment(t_s, left=False)``,
+        the same arithmetic inline, kept as the latest instant evaluated."""
+        segments = self._segments
+        for seg in reversed(segments):
+            if seg.t0_s <= t_s:  # _segment's "t0 < t or t0 == t"
+                break
+        else:
+            seg = segments[0]
+        t0_s, (px, py, pz), (vx, vy, vz), (ax, ay, az), t1_s = seg
+        tc_s = t0_s if t0_s > t_s else t_s  # max(t_s, t0_s), ties and NaN resolved as max does
+        dt = (t1_s if t1_s < tc_s else tc_s) - t0_s  # min(.., t1_s) - t0_s: Segment._dt
+        h = 0.5 * dt * dt
+        p = _tuple_new(Vec3, (px + vx * dt + ax * h, py + vy * dt + ay * h, pz + vz * dt + az * h))
+        if not with_velocity:
+            v = None
+        elif t_s >= t1_s:
+            v = _STILL  # past a finite final segment
+        else:
+            v = _tuple_new(Vec3, (vx + ax * dt, vy + ay * dt, vz + az * dt))
+        self._at_s, self._at_p, self._at_v = t_s, p, v
+        return p, v
+
     def position_at(self, t_s: float) -> Vec3:
-        return self._segment(t_s, left=False).position_at(t_s)
+        if t_s == self._at_s:
+            return self._at_p  # type: ignore[return-value]
+        return self._evaluate(t_s, False)[0]
 
     def state_at(self, t_s: float) -> tuple[Vec3, Vec3]:
         """``(position_at(t_s), velocity_at(t_s))`` with one segment lookup (every driver sample needs both)."""
-        seg = self._segment(t_s, left=False)
-        if t_s >= seg.t1_s:
-            return seg.position_at(t_s), _STILL  # past a finite final segment
-        return seg.state_at(t_s)
+        v = self._at_v
+        if t_s == self._at_s and v is not None:
+            return self._at_p, v  # type: ignore[return-value]
+        return self._evaluate(t_s, True)  # type: ignore[return-value]
 
     def velocity_at(self, t_s: float, left: bool = False) -> Vec3:
         """Velocity at ``t_s``; ``left=True`` gives the limit from before ``t_s``, which
@@ -107,10 +161,6 @@ def _positive(value: float, name: str) -> float:
 
 def _still(t0_s: float, p: Vec3) -> Motion:
     return Motion((Segment(t0_s, p, _STILL, _STILL),))
-
-
-def _vec(v) -> Vec3:
-    return v if type(v) is Vec3 else Vec3(*v)  # planners run per command: skip the copy of a Vec3
 
 
 def _along_line(t0_s: float, p0: Vec3, u: Vec3, s0: float, phases, target: Vec3) -> Motion:
@@ -134,6 +184,19 @@ def _along_line(t0_s: float, p0: Vec3, u: Vec3, s0: float, phases, target: Vec3)
     return Motion(tuple(segs))
 
 
+def _cruise(t0_s: float, p0: Vec3, ux: float, uy: float, uz: float, vc: float, dt: float, target: Vec3) -> Motion:
+    """``_along_line(t0_s, p0, u, vc, [(dt, 0.0)], target)``, the simulator's usual goto: one phase
+    at cruise ``vc`` along unit ``(ux, uy, uz)``, then still at ``target``; the same floats, built
+    without the loop and its unused integrated end point."""
+    if dt <= 0:  # the phase is skipped, as _along_line skips it
+        return Motion((_tuple_new(Segment, (t0_s, target, _STILL, _STILL, INF)),))
+    t1_s = t0_s + dt
+    v = _tuple_new(Vec3, (ux * vc, uy * vc, uz * vc))
+    a = _tuple_new(Vec3, (ux * 0.0, uy * 0.0, uz * 0.0))  # signed zeros, as Vec3.scale(0.0) gives
+    still = _tuple_new(Segment, (t1_s, target, _STILL, _STILL, INF))  # the exact target
+    return Motion((_tuple_new(Segment, (t0_s, p0, v, a, t1_s)), still))
+
+
 def plan_goto(
     t0_s: float,
     p0: Vec3,
@@ -153,15 +216,22 @@ def plan_goto(
     ``stop_at_target=False`` it arrives at cruise speed (or as close as the line
     allows) and then holds still at the target.
     """
-    p0, v0, target = _vec(p0), _vec(v0), _vec(target)
-    d = p0.dist(target)
+    # _vec of each, inline (a planner runs per command)
+    p0 = p0 if type(p0) is Vec3 else Vec3(*p0)
+    v0 = v0 if type(v0) is Vec3 else Vec3(*v0)
+    target = target if type(target) is Vec3 else Vec3(*target)
+    px, py, pz = p0
+    tx, ty, tz = target
+    d = math.hypot(px - tx, py - ty, pz - tz)  # p0.dist(target)
     if d == 0.0:
         return _still(t0_s, target)
-    vc = _positive(speed_m_s, "speed_m_s")
+    # _positive, without the call for the usual positive finite float
+    vc = speed_m_s if type(speed_m_s) is float and 0.0 < speed_m_s < INF else _positive(speed_m_s, "speed_m_s")
     k = 1.0 / d  # u = (target - p0).scale(1 / d), in plain floats
-    u = Vec3((target.x - p0.x) * k, (target.y - p0.y) * k, (target.z - p0.z) * k)
+    ux, uy, uz = (tx - px) * k, (ty - py) * k, (tz - pz) * k
     if max_accel_m_s2 is None:
-        return _along_line(t0_s, p0, u, vc, [(d / vc, 0.0)], target)
+        return _cruise(t0_s, p0, ux, uy, uz, vc, d / vc, target)
+    u = _tuple_new(Vec3, (ux, uy, uz))
     acc = _positive(max_accel_m_s2, "max_accel_m_s2")
     s0 = max(0.0, sum(a * b for a, b in zip(v0, u)))
     ve = 0.0 if stop_at_target else vc
@@ -186,10 +256,14 @@ def plan_goto(
 
 def plan_velocity(t0_s: float, p0: Vec3, v0: Vec3, velocity: Vec3, max_accel_m_s2: float | None = None) -> Motion:
     """Ramp ``v0`` to ``velocity`` as a vector at ``max_accel_m_s2`` (instantly if None), then keep it."""
-    p0, v0, velocity = Vec3(*p0), Vec3(*v0), Vec3(*velocity)
+    p0 = p0 if type(p0) is Vec3 else Vec3(*p0)
+    v0 = v0 if type(v0) is Vec3 else Vec3(*v0)
+    velocity = velocity if type(velocity) is Vec3 else Vec3(*velocity)
+    if max_accel_m_s2 is None:  # the speed jumps: the plan does not depend on v0
+        return Motion((_tuple_new(Segment, (t0_s, p0, velocity, _STILL, INF)),))
     dv = velocity - v0
     dv_m_s = dv.norm()
-    if max_accel_m_s2 is None or dv_m_s == 0.0:
+    if dv_m_s == 0.0:
         return Motion((Segment(t0_s, p0, velocity, _STILL),))
     acc = _positive(max_accel_m_s2, "max_accel_m_s2")
     t1_s = t0_s + dv_m_s / acc
