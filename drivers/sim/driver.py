@@ -20,6 +20,7 @@ from hail.driver_kit import LinkGuard, TelemetryQueue, call_at_run_time
 from hail.errors import CommandRejected, Reason
 from hail.model import Flight
 from hail.types import Telemetry, Vec3
+from hail.vloop import running_loop
 
 from .world import SimWorld
 
@@ -44,6 +45,7 @@ class SimDriver(Driver):
         super().__init__(spec, context)
         self.opts = self.parse_options(spec.options)
         self.world: SimWorld = context.shared("sim.world", lambda: SimWorld(seed=context.seed))
+        self._id = spec.vehicle_id  # vehicle_id, without the property on every plan
         # A vehicle placed above the ground starts flying (armed, holding); the ground is z = 0.
         self._flight = Flight.placed(spec.start)
         airborne = self._flight.in_air
@@ -100,6 +102,9 @@ class SimDriver(Driver):
     def _telemetry_at(self, t_s: float) -> Telemetry:
         f = self._flight
         position, velocity = f.motion.state_at(t_s)  # one segment lookup for both
+        # _battery_at, without the call when the battery does not drain (on the ground, or no drain set)
+        battery = self._battery if self._air_since_s is None or not self.opts.battery_drain_per_s \
+            else self._battery_at(t_s)
         return Telemetry(
             time_s=t_s,
             position=position,
@@ -107,7 +112,7 @@ class SimDriver(Driver):
             armed=f.armed,
             in_air=f.in_air,
             connected=self._link.connected,
-            battery_fraction=self._battery_at(t_s),
+            battery_fraction=battery,
             mode=self._mode,
             target=self._target,
         )
@@ -126,11 +131,16 @@ class SimDriver(Driver):
 
     def _emit(self, t_s: float | None = None) -> None:
         now_s = clock.now()
-        sample = self._telemetry_at(now_s if t_s is None else t_s)
-        self._cached = sample if sample.time_s == now_s else None  # it is the state at this instant
+        self._emit_at(now_s if t_s is None else t_s, now_s)
+
+    def _emit_at(self, t_s: float, now_s: float) -> None:
+        """Report the state at ``t_s``; ``now_s`` is ``clock.now()``."""
+        sample = self._telemetry_at(t_s)
+        self._cached = sample if t_s == now_s else None  # it is the state at this instant
         self.world.events += 1
-        if self._listener is not None:
-            self._listener(sample)
+        listener = self._listener
+        if listener is not None:
+            listener(sample)
         else:
             self._samples.put(sample)
 
@@ -143,35 +153,40 @@ class SimDriver(Driver):
         self._tick(t0_s, k + 1)
 
     # -- planning ----------------------------------------------------------
-    def _adopt(self, mode: str, target: Vec3 | None = None,
+    def _adopt(self, now_s: float, mode: str, target: Vec3 | None = None,
                on_end: Callable[[float], None] | None = None, after_s: float = 0.0) -> None:
-        """The flight has a new plan: cancel the old plan's pending event, tell the world, report it."""
-        if self._event_timer is not None:
-            self._event_timer.cancel()
+        """The flight has a new plan, made at ``now_s`` (``clock.now()`` of the command, which has not
+        awaited since): cancel the old plan's pending event, tell the world, report it."""
+        timer = self._event_timer
+        if timer is not None:
+            timer.cancel()
             self._event_timer = None
         f = self._flight
         motion = f.motion
         self._mode, self._target = mode, target
-        self.world.set_motion(self.vehicle_id, motion)
-        self.world.events += 1
+        world = self.world
+        world.set_motion(self._id, motion)
+        world.events += 1
         if f.touchdown_s is not None:  # the plan ends on the ground
             on_end, t_end = self._touched_down, f.touchdown_s
         elif on_end is not None:
             t_end = motion.end_time_s + after_s
         if on_end is not None:
-            self._event_timer = call_at_run_time(t_end, on_end, t_end)
-        self._emit()
+            # call_at_run_time(t_end, ...), with the clock reading of this instant taken once
+            loop = running_loop()
+            self._event_timer = loop.call_at(loop.time() + (t_end - now_s), on_end, t_end)
+        self._emit_at(now_s, now_s)
 
     def _reached(self, t_s: float) -> None:
         """The manoeuvre is done: report it at the planned instant, where the position is exact."""
         self._event_timer = None
         self._mode = "HOLD" if self._flight.in_air else "IDLE"
-        self._emit(t_s)
+        self._emit_at(t_s, clock.now())
 
     def _settled(self, t_s: float) -> None:
         """A speed ramp ended (velocity reached, or stopped): report the new steady state."""
         self._event_timer = None
-        self._emit(t_s)
+        self._emit_at(t_s, clock.now())
 
     def _touched_down(self, t_s: float) -> None:
         self._battery, self._air_since_s = self._battery_at(t_s), None
@@ -180,12 +195,14 @@ class SimDriver(Driver):
         f.touch_down(t_s)
         f.disarm()  # the simulator disarms on touchdown, as after a land
         if f.motion is not motion:
-            self.world.set_motion(self.vehicle_id, f.motion)
+            self.world.set_motion(self._id, f.motion)
         self._reached(t_s)
 
     def _check(self, command: str) -> float:
         """Now, once the link is up (``LinkError`` otherwise)."""
-        self._link.require_connected(command)
+        link = self._link
+        if link.closed or not link.connected:  # when require_connected raises
+            link.require_connected(command)
         return clock.now()
 
     @staticmethod
@@ -209,7 +226,7 @@ class SimDriver(Driver):
             raise self._refused("takeoff", exc) from exc
         if not was_in_air:
             self._air_since_s = t
-        self._adopt("TAKEOFF", on_end=self._reached)
+        self._adopt(t, "TAKEOFF", on_end=self._reached)
 
     async def land(self) -> None:
         t = self._check("land")
@@ -218,7 +235,7 @@ class SimDriver(Driver):
             f.disarm()
             self._emit()
             return
-        self._adopt("LAND")  # touchdown ends it
+        self._adopt(t, "LAND")  # touchdown ends it
 
     async def goto(self, target: Vec3, speed_m_s: float) -> None:
         t = self._check("goto")
@@ -229,15 +246,16 @@ class SimDriver(Driver):
         except ValueError as exc:
             raise self._refused("goto", exc) from exc
         # The target stays reported after arrival: the vehicle holds there.
-        self._adopt("GOTO", target, on_end=self._reached, after_s=o.dwell_s)
+        self._adopt(t, "GOTO", target, on_end=self._reached, after_s=o.dwell_s)
 
     async def set_velocity(self, velocity: Vec3) -> None:
         t = self._check("set_velocity")
         try:
-            motion = self._flight.velocity(t, Vec3(*velocity), self.opts.max_accel_m_s2)
+            motion = self._flight.velocity(t, velocity if type(velocity) is Vec3 else Vec3(*velocity),
+                                           self.opts.max_accel_m_s2)
         except ValueError as exc:
             raise self._refused("set_velocity", exc) from exc
-        self._adopt("VELOCITY", on_end=self._settled if motion.end_time_s > t else None)
+        self._adopt(t, "VELOCITY", on_end=self._settled if motion.end_time_s > t else None)
 
     async def hold(self) -> None:
         t = self._check("hold")
@@ -245,4 +263,4 @@ class SimDriver(Driver):
         if motion is None:  # on the ground there is nothing to stop
             self._emit()
             return
-        self._adopt("HOLD", on_end=self._settled if motion.end_time_s > t else None)
+        self._adopt(t, "HOLD", on_end=self._settled if motion.end_time_s > t else None)

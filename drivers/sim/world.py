@@ -41,7 +41,8 @@ class SimWorld:
 
     def set_motion(self, vehicle_id: str, motion: Motion) -> None:
         self._motions[vehicle_id] = motion
-        self._notify(vehicle_id, motion)
+        if self._listeners:  # none, usually: every plan change comes here
+            self._notify(vehicle_id, motion)
 
     def remove_vehicle(self, vehicle_id: str) -> None:
         if self._motions.pop(vehicle_id, None) is not None:
@@ -54,7 +55,5 @@ class SimWorld:
         return self._motions[vehicle_id].position_at(t_s)
 
     def _notify(self, vehicle_id: str, motion: Motion | None) -> None:
-        if not self._listeners:  # the usual case, on every plan change
-            return
         for callback in list(self._listeners):
             callback(vehicle_id, motion)
