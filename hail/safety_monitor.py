@@ -19,9 +19,12 @@ Recovery commands take the vehicle's own ungated path, logged with path ``safety
 sending a motion command, takes over: the recovery stops, and the monitor trips again
 only once it has seen the vehicle within bounds.
 
-Cost per sample: a few comparisons. The polygon is tested only when the vehicle has left
-the disc about the last tested point in which it cannot be outside (its clearance from the
-boundary plus the margin).
+Cost per sample: a few comparisons. While all is calm (watching, no window open), a sample
+slow enough, in the band and in a disc well inside the polygon, or (a convex fence) inside
+every edge's half-plane, needs no other look. Otherwise the polygon is tested only when the
+vehicle has left the disc about the last tested point in which it cannot be outside (its
+clearance from the boundary plus the trip distance of that instant; a new trip distance
+forgets the disc).
 
 What a driver does not report is not seen: the simulator reports at every plan change and
 arrival (and periodically with ``telemetry_period_s``); a condition that began is looked at
@@ -108,6 +111,18 @@ def _half_planes(polygon) -> tuple[tuple[float, float, float], ...]:
         nx, ny = -(y2 - y1) / length * sign, (x2 - x1) / length * sign
         out.append((nx, ny, nx * x1 + ny * y1))
     return tuple(out)
+
+
+def _least_distance_m(planes, x: float, y: float) -> float:
+    """``min`` of the signed distances of (x, y) from the half-planes' lines (the same value and the
+    same NaN rule as the builtin over a generator: the first value, replaced by any smaller one)."""
+    nx, ny, k = planes[0]
+    c = nx * x + ny * y - k
+    for nx, ny, k in planes:
+        d = nx * x + ny * y - k
+        if d < c:
+            c = d
+    return c
 
 
 def _core_disc(fence) -> tuple[float, float, float]:
@@ -280,9 +295,21 @@ class SafetyMonitor:
             v, p = tel.velocity, tel.position
             if v.x * v.x + v.y * v.y <= self._h_trip2 and abs(v.z) <= self._v_trip:
                 z_lo, z_hi = self._calm_z
-                dx, dy = p.x - self._core[0], p.y - self._core[1]
-                if z_lo <= p.z <= z_hi and dx * dx + dy * dy < self._calm_xy2:
-                    return
+                if z_lo <= p.z <= z_hi:
+                    x, y = p.x, p.y
+                    dx, dy = x - self._core[0], y - self._core[1]
+                    if dx * dx + dy * dy < self._calm_xy2:
+                        return
+                    planes = self._half_planes
+                    if planes is not None:
+                        # A convex fence: inside every edge's half-plane is what ``_outside`` calls
+                        # inside (its least signed distance >= -1e-9), and in the band it is then
+                        # not out; any other answer (NaN included) takes the general path.
+                        for nx, ny, k in planes:
+                            if not nx * x + ny * y - k >= -1e-9:
+                                break
+                        else:
+                            return
         if not (self.watching and tel.in_air and tel.position_known and tel.connected):
             if not self.watching:
                 return
@@ -353,7 +380,7 @@ class SafetyMonitor:
         planes = self._half_planes
         if planes is not None:
             x, y = p.x, p.y
-            c = min(nx * x + ny * y - k for nx, ny, k in planes)
+            c = _least_distance_m(planes, x, y)
             inside = c >= -1e-9
             if not inside:
                 c = _clearance_m(fence.polygon, x, y)[0]
@@ -372,6 +399,11 @@ class SafetyMonitor:
             return False
         self._fence_value = d
         return True
+
+    def _set_fence_trip_m(self, trip_m: float) -> None:
+        """How far out a vehicle must be to trip; the disc of ``_safe_xy`` was sized with the old distance."""
+        self._fence_trip_m = trip_m
+        self._safe_xy = None
 
     def _step(self, win: _Window, bad: bool, now_s: float, trip) -> None:
         if not bad:
@@ -412,7 +444,7 @@ class SafetyMonitor:
         if duration_s > 0:
             detail += f" for {duration_s:.1f} s"
         self._trip(Trip(Reason.OUT_OF_BOUNDS, detail, value, self.settings.fence_margin_m))
-        self._fence_trip_m = max(self.settings.fence_margin_m, value + RETRIP_SLACK_M)
+        self._set_fence_trip_m(max(self.settings.fence_margin_m, value + RETRIP_SLACK_M))
 
     def _trip(self, trip: Trip) -> None:
         v = self._v
@@ -441,12 +473,12 @@ class SafetyMonitor:
         if self._task is task:
             self._task = None
             self.recovering = self._braking = False
-            self._fence_trip_m = self.settings.fence_margin_m
+            self._set_fence_trip_m(self.settings.fence_margin_m)
 
     def _cancel_recovery(self) -> None:
         task, self._task = self._task, None
         self.recovering = self._braking = False
-        self._fence_trip_m = self.settings.fence_margin_m
+        self._set_fence_trip_m(self.settings.fence_margin_m)
         if task is not None:
             task.cancel()
 
@@ -472,7 +504,7 @@ class SafetyMonitor:
             fence = self._fence
             here = v.position
             if fence is not None:  # from here only a vehicle pushed farther out trips again
-                self._fence_trip_m = max(self.settings.fence_margin_m, outside_m(fence, here) + RETRIP_SLACK_M)
+                self._set_fence_trip_m(max(self.settings.fence_margin_m, outside_m(fence, here) + RETRIP_SLACK_M))
             if fence is not None and (trip.reason is Reason.OUT_OF_BOUNDS or outside_m(fence, here) > 0):
                 step = "return inside"
                 goal = recovery_point(fence, here, self.settings.recovery_inset_m)
