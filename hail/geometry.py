@@ -71,18 +71,25 @@ def signed_area(points) -> float:
 
 def contains(points: Sequence[Point], xy) -> bool:
     """Point in polygon by even-odd ray casting; a point on an edge counts as inside."""
+    # ``on_segment`` inline (the same comparisons, in the same arithmetic): a point on any edge
+    # answers True whatever the order the edges are visited in, so each edge is visited once, from
+    # the last vertex round, and still from its first vertex to its second.
     x, y = xy[0], xy[1]
+    eps = 1e-9
     inside = False
-    n = len(points)
-    for i in range(n):
-        x1, y1 = points[i]
-        x2, y2 = points[(i + 1) % n]
-        if on_segment(x, y, x1, y1, x2, y2):
-            return True
+    x1, y1 = points[-1]
+    for x2, y2 in points:
+        lo_x, hi_x = (x1, x2) if x1 < x2 else (x2, x1)  # min and max (equal values when equal)
+        lo_y, hi_y = (y1, y2) if y1 < y2 else (y2, y1)
+        if lo_x - eps <= x <= hi_x + eps and lo_y - eps <= y <= hi_y + eps:
+            cross = (x2 - x1) * (y - y1) - (y2 - y1) * (x - x1)
+            if not abs(cross) > eps * max(1.0, math.hypot(x2 - x1, y2 - y1)):
+                return True
         if (y1 > y) != (y2 > y):
             x_cross = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
             if x < x_cross:
                 inside = not inside
+        x1, y1 = x2, y2
     return inside
 
 

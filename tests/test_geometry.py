@@ -110,3 +110,53 @@ def test_verdict_does_not_depend_on_scale_or_place(points):
     verdict = polygon_problem(points) is None
     assert (polygon_problem(moved) is None) == verdict
     assert (polygon_problem(huge) is None) == verdict
+
+
+def _reference_contains(points, xy):
+    """The ray casting as first written (a call of ``on_segment`` per edge), for the inline one."""
+    from hail.geometry import on_segment
+
+    x, y = xy[0], xy[1]
+    inside = False
+    n = len(points)
+    for i in range(n):
+        x1, y1 = points[i]
+        x2, y2 = points[(i + 1) % n]
+        if on_segment(x, y, x1, y1, x2, y2):
+            return True
+        if (y1 > y) != (y2 > y):
+            x_cross = x1 + (y - y1) * (x2 - x1) / (y2 - y1)
+            if x < x_cross:
+                inside = not inside
+    return inside
+
+
+def test_the_inline_ray_casting_answers_as_the_reference_everywhere():
+    import random
+
+    rng = random.Random(31)
+    compared = on_boundary = 0
+    for _ in range(300):
+        n = rng.randint(3, 9)
+        scale = rng.choice([1e-3, 1.0, 300.0, 1e6])
+        cx, cy = rng.uniform(-2, 2) * scale, rng.uniform(-2, 2) * scale
+        angles = sorted(rng.uniform(0, 2 * math.pi) for _ in range(n))
+        pts = [(cx + scale * rng.uniform(0.2, 1) * math.cos(a), cy + scale * rng.uniform(0.2, 1) * math.sin(a))
+               for a in angles]
+        if rng.random() < 0.3:
+            pts = [(round(x), round(y)) for x, y in pts]  # integer grid: exact vertices, edges on the axes
+        if polygon_problem(pts):
+            continue
+        for _ in range(60):
+            i = rng.randrange(len(pts))
+            (x1, y1), (x2, y2) = pts[i], pts[(i + 1) % len(pts)]
+            f = rng.choice([0.0, 0.5, 1.0, rng.random()])
+            off = rng.choice([0.0, 0.0, 1e-10, -1e-10, 1e-9, -1e-9, 2e-9, 1e-6, scale * rng.uniform(-1, 1)])
+            p = (x1 + f * (x2 - x1) + off, y1 + f * (y2 - y1) + rng.choice([0.0, off]))
+            if rng.random() < 0.2:
+                p = (p[0], float(y1))  # level with a vertex: the half-open rule of the crossing count
+            want = _reference_contains(pts, p)
+            assert contains(pts, p) == want, (pts, p)
+            compared += 1
+            on_boundary += want
+    assert compared > 10000 and on_boundary > 2000
