@@ -40,6 +40,11 @@ def _pieces_inside(a, b, poly) -> bool:
                for s0, s1 in zip(ts, ts[1:]))
 
 
+# A point this far inside every edge of a convex fence (relative to the fence's largest coordinate)
+# is inside by the ray casting too: far beyond the rounding of either test.
+_DEEP = 1e-8
+
+
 def _side(det: float, tol: float) -> int:
     return 0 if abs(det) <= tol else (1 if det > 0 else -1)
 
@@ -165,27 +170,59 @@ class Geofence:
         """How long a vehicle at ``p`` moving at constant ``v`` stays inside (inf if forever, 0 if outside)."""
         if not self.contains(p):
             return 0.0
+        return self._exit_time_inside_s(p, v)
+
+    def _exit_time_inside_s(self, p, v) -> float:
+        """``exit_time_s`` for a ``p`` known to be inside (``contains(p)``)."""
         t_exit = math.inf
-        if v[2] > 0:
-            t_exit = (self.altitude_max_m - p[2]) / v[2]
-        elif v[2] < 0:
-            t_exit = (self.altitude_min_m - p[2]) / v[2]
-        if v[0] or v[1]:
+        vz = v[2]
+        if vz > 0:
+            t_exit = (self.altitude_max_m - p[2]) / vz
+        elif vz < 0:
+            t_exit = (self.altitude_min_m - p[2]) / vz
+        vx, vy = v[0], v[1]
+        if vx or vy:
+            px, py = p[0], p[1]
             t_xy = math.inf
             for x1, y1, ex, ey in self._edge_vectors:
-                denom = v[0] * ey - v[1] * ex
+                denom = vx * ey - vy * ex
                 if denom == 0:
                     continue
-                t = ((x1 - p[0]) * ey - (y1 - p[1]) * ex) / denom
-                u = ((x1 - p[0]) * v[1] - (y1 - p[1]) * v[0]) / denom
-                if t > 1e-12 and -1e-12 <= u <= 1 + 1e-12:
-                    t_xy = min(t_xy, t)
+                wx, wy = x1 - px, y1 - py
+                t = (wx * ey - wy * ex) / denom
+                # Only a nearer crossing can lower the minimum: the edge's parameter u is needed only then.
+                if 1e-12 < t < t_xy and -1e-12 <= (wx * vy - wy * vx) / denom <= 1 + 1e-12:
+                    t_xy = t
             # The edge the vehicle sits on is skipped above (t = 0): on the boundary heading out, it leaves now.
             probe_s = t_xy / 2 if math.isfinite(t_xy) else 1.0
-            if not _point_in_polygon(self.polygon, (p[0] + v[0] * probe_s, p[1] + v[1] * probe_s)):
+            if not self._xy_inside(px + vx * probe_s, py + vy * probe_s):
                 return 0.0
             t_exit = min(t_exit, t_xy)
         return max(0.0, t_exit)
+
+    def _xy_inside(self, x: float, y: float) -> bool:
+        """``geometry.contains(self.polygon, (x, y))`` (ray casting), answered at once for a point deep
+        inside a convex fence."""
+        deep = self._deep_edges
+        if deep is not None:
+            for x1, y1, dx, dy, margin in deep:
+                if not dx * (y - y1) - dy * (x - x1) >= margin:
+                    break
+            else:
+                return True
+        return _point_in_polygon(self.polygon, (x, y))
+
+    @functools.cached_property
+    def _deep_edges(self) -> tuple | None:
+        """For a convex fence: (x1, y1, dx, dy, margin) per edge, inside >= 0 as in ``_convex_edges``, and
+        margin the edge's length times ``_DEEP_M``: a point that far inside every edge's line is in the
+        polygon's kernel (every simple polygon holds its kernel), at least that far from every edge, so
+        the ray casting's crossing count (whose rounding is ~1e-15 of the coordinates) finds it inside."""
+        edges = self._convex_edges
+        if edges is None:
+            return None
+        deep_m = _DEEP * max(1.0, max(max(abs(x), abs(y)) for x, y in self.polygon))
+        return tuple((x1, y1, dx, dy, deep_m * math.hypot(dx, dy)) for x1, y1, dx, dy, _ in edges)
 
 
 @dataclass(frozen=True)

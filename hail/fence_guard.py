@@ -84,12 +84,28 @@ def _ramp_check(fence, motion, accel: float):
     return safe_convex
 
 
+def _instant_hold_s(fence: Geofence, p0, v1: Vec3) -> float:
+    """``last_safe_hold_s`` of an instant velocity change in a ``Geofence``, with one containment test.
+
+    The general path's state at 0 of the segment from ``p0`` at ``v1`` is ``p0`` (``x + v * 0.0 + 0.0``:
+    the same value; only a zero's sign can differ, which no comparison or sum here sees), the path
+    from it to itself is ``contains(p0)`` (no crossing without a length), and ``exit_time_s`` would
+    test ``contains(p0)`` again."""
+    if not fence.contains(p0):
+        return 0.0
+    if v1.norm() == 0:
+        return math.inf
+    return 0.0 + fence._exit_time_inside_s(p0, v1)
+
+
 def last_safe_hold_s(fence, p0: Vec3, v0: Vec3, v1: Vec3, accel: float | None) -> float:
     """Seconds from now until the latest instant a hold still stops inside ``fence`` (inf: never
     needed; 0: hold now), for a vehicle at ``p0`` moving at ``v0`` commanded to ``v1``."""
     if accel is None:
         # An instant change of velocity: no ramp, so the whole answer is how long the straight line at
         # v1 stays inside (exactly what the general path below computes for this motion, without it).
+        if type(fence) is Geofence:
+            return _instant_hold_s(fence, p0, v1)
         p, v = Segment(0.0, Vec3(*p0), Vec3(*v1), _STILL).state_at(0.0)
         if not fence.contains_path(p, p):
             return 0.0
@@ -128,7 +144,8 @@ class FenceGuard:
         """Arm the guard for an accepted velocity command."""
         v = self._v
         fence = v.bounds.geofence
-        if fence is None or velocity.norm() == 0:
+        speed_m_s = velocity.norm()
+        if fence is None or speed_m_s == 0:
             return
         # Dead-reckon from the last sample: periodic telemetry can be up to a period old. (The sample's
         # own fields, as ``v.state`` would report them, without building a State per command.)
@@ -139,10 +156,11 @@ class FenceGuard:
         else:
             position, vel, age_s = tel.position, tel.velocity, clock.now() - tel.time_s
         here = position + vel.scale(age_s) if age_s > 0 else position
-        accel = accel_m_s2(v.driver, max(vel.norm(), velocity.norm()))
+        accel = accel_m_s2(v.driver, max(vel.norm(), speed_m_s))
         safe_s = last_safe_hold_s(fence, here, vel, velocity, accel)
         if math.isfinite(safe_s):
-            self._timer = running_loop().call_later(max(0.0, safe_s - LEAD_S), self._fire)
+            loop = running_loop()  # call_later(delay) is call_at(time() + delay): one call less
+            self._timer = loop.call_at(loop.time() + max(0.0, safe_s - LEAD_S), self._fire)
 
     def cancel(self) -> None:
         if self._timer is not None:

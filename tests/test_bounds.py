@@ -185,6 +185,92 @@ def test_exit_time_is_the_first_boundary_crossing(x, y, vx, vy):
         assert not L.contains(after)
 
 
+def _reference_exit_time_s(fence, p, v) -> float:
+    """``Geofence.exit_time_s`` as first written: every edge's crossing, and the ray casting at the probe."""
+    from hail import geometry
+
+    if not fence.contains(p):
+        return 0.0
+    t_exit = math.inf
+    if v[2] > 0:
+        t_exit = (fence.altitude_max_m - p[2]) / v[2]
+    elif v[2] < 0:
+        t_exit = (fence.altitude_min_m - p[2]) / v[2]
+    if v[0] or v[1]:
+        t_xy = math.inf
+        poly, n = fence.polygon, len(fence.polygon)
+        for i in range(n):
+            (x1, y1), (x2, y2) = poly[i], poly[(i + 1) % n]
+            ex, ey = x2 - x1, y2 - y1
+            denom = v[0] * ey - v[1] * ex
+            if denom == 0:
+                continue
+            t = ((x1 - p[0]) * ey - (y1 - p[1]) * ex) / denom
+            u = ((x1 - p[0]) * v[1] - (y1 - p[1]) * v[0]) / denom
+            if t > 1e-12 and -1e-12 <= u <= 1 + 1e-12:
+                t_xy = min(t_xy, t)
+        probe_s = t_xy / 2 if math.isfinite(t_xy) else 1.0
+        if not geometry.contains(poly, (p[0] + v[0] * probe_s, p[1] + v[1] * probe_s)):
+            return 0.0
+        t_exit = min(t_exit, t_xy)
+    return max(0.0, t_exit)
+
+
+def _random_fence(rng):
+    while True:
+        n = rng.randint(3, 9)
+        scale = rng.choice([0.01, 1.0, 50.0, 400.0, 1e5])
+        cx, cy = rng.uniform(-3, 3) * scale, rng.uniform(-3, 3) * scale
+        angles = sorted(rng.uniform(0, 2 * math.pi) for _ in range(n))
+        deep = rng.random() < 0.5  # on one circle (convex) or not (often concave)
+        pts = [(cx + scale * (1.0 if deep else rng.uniform(0.3, 1.0)) * math.cos(a),
+                cy + scale * (1.0 if deep else rng.uniform(0.3, 1.0)) * math.sin(a)) for a in angles]
+        if rng.random() < 0.3:
+            pts = [(float(round(x)), float(round(y))) for x, y in pts]
+        try:
+            return Geofence(tuple(pts), -1.0, 60.0), scale
+        except ValueError:
+            continue
+
+
+def test_exit_time_answers_bit_for_bit_as_first_written():
+    """The deep-inside answer of the probe and the skipped edge parameters change nothing: random
+    convex and concave fences at several scales and places, starts inside, on edges and vertices
+    and a hair off them, any heading (along the edges too)."""
+    import random
+
+    rng = random.Random(1223)
+    compared = convex = 0
+    for _ in range(300):
+        fence, scale = _random_fence(rng)
+        convex += fence.convex
+        poly = fence.polygon
+        xs, ys = [q[0] for q in poly], [q[1] for q in poly]
+        for _ in range(40):
+            i = rng.randrange(len(poly))
+            (x1, y1), (x2, y2) = poly[i], poly[(i + 1) % len(poly)]
+            kind = rng.random()
+            if kind < 0.4:
+                p = (rng.uniform(min(xs), max(xs)), rng.uniform(min(ys), max(ys)))
+            else:
+                f = rng.choice([0.0, 0.5, rng.random()])
+                off = rng.choice([0.0, 1e-12 * scale, -1e-12 * scale, 1e-9 * scale, -1e-9 * scale])
+                p = (x1 + f * (x2 - x1) + off, y1 + f * (y2 - y1) - off)
+            z = rng.choice([10.0, -1.0, 60.0, rng.uniform(-2, 61)])
+            if rng.random() < 0.3:  # along an edge, or straight at a vertex
+                dx, dy = (x2 - x1, y2 - y1) if rng.random() < 0.5 else (x1 - p[0], y1 - p[1])
+                k = rng.uniform(0.1, 5) / max(1e-300, math.hypot(dx, dy))
+                v = (dx * k, dy * k, rng.choice([0.0, 0.5, -0.5]))
+            else:
+                v = (rng.uniform(-5, 5), rng.uniform(-5, 5), rng.choice([0.0, 0.0, rng.uniform(-1, 1)]))
+            if rng.random() < 0.05:
+                v = (0.0, 0.0, v[2])
+            got, want = fence.exit_time_s(Vec3(*p, z), Vec3(*v)), _reference_exit_time_s(fence, Vec3(*p, z), v)
+            assert got == want, (poly, p, z, v)
+            compared += 1
+    assert compared == 12000 and convex > 50
+
+
 # -- clip -----------------------------------------------------------------------------
 
 
