@@ -23,7 +23,7 @@ import math
 from abc import ABC, abstractmethod
 from collections import deque
 from dataclasses import dataclass
-from typing import Any, Callable, Protocol
+from typing import Any, Awaitable, Callable, Protocol
 
 import numpy as np
 
@@ -35,7 +35,7 @@ from .vloop import running_loop
 PositionFn = Callable[[], Vec3]
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(frozen=True, slots=True, init=False)
 class Message:
     msg_id: int
     sender: str
@@ -44,6 +44,23 @@ class Message:
     payload: Any
     sent_at_s: float
     reply_to: int | None = None
+
+    def __init__(self, msg_id: int, sender: str, receiver: str, kind: str, payload: Any, sent_at_s: float,
+                 reply_to: int | None = None):
+        # Frozen as the generated __init__ would leave it, but filled through the slots' own setters:
+        # the generated one goes through object.__setattr__ per field, at two messages an exchange.
+        _set_msg_id(self, msg_id)
+        _set_sender(self, sender)
+        _set_receiver(self, receiver)
+        _set_kind(self, kind)
+        _set_payload(self, payload)
+        _set_sent_at_s(self, sent_at_s)
+        _set_reply_to(self, reply_to)
+
+
+(_set_msg_id, _set_sender, _set_receiver, _set_kind, _set_payload, _set_sent_at_s, _set_reply_to) = (
+    Message.__dict__[name].__set__
+    for name in ("msg_id", "sender", "receiver", "kind", "payload", "sent_at_s", "reply_to"))
 
 
 class LinkModel(Protocol):
@@ -73,11 +90,18 @@ class DiskLink:
     range_m: float
     horizontal: bool = True
 
+    def __post_init__(self):
+        # the inclusive limit, computed once (the same float as computing it at every check)
+        object.__setattr__(self, "_limit_m", self.range_m * (1 + 1e-9))
+
     def hears(self, a: Vec3, b: Vec3, rng: np.random.Generator) -> bool:
-        return self.in_range(a, b)
+        # in_range inlined: this runs on every transmission
+        if self.horizontal:
+            return math.hypot(a[0] - b[0], a[1] - b[1]) <= self._limit_m
+        return math.dist(a, b) <= self._limit_m
 
     def in_range(self, a: Vec3, b: Vec3) -> bool:
-        return _distance(a, b, self.horizontal) <= self.range_m * (1 + 1e-9)
+        return _distance(a, b, self.horizontal) <= self._limit_m
 
 
 @dataclass(frozen=True)
@@ -178,7 +202,12 @@ class _Mailbox:
 
     def put_nowait(self, item) -> None:
         self._items.append(item)
-        self._wake_next()
+        getters = self._getters
+        while getters:  # _wake_next, inlined: once per delivered message
+            getter = getters.popleft()
+            if not getter.done():
+                getter.set_result(None)
+                break
 
     def get_nowait(self):
         if not self._items:
@@ -244,16 +273,18 @@ class Radio:
         return self._medium.transmit(self, to, kind, payload, reply_to)
 
     def reply(self, request: Message, kind: str, payload: Any = None) -> Message | None:
-        return self.send(request.sender, kind, payload, reply_to=request.msg_id)
+        return self._medium.transmit(self, request.sender, kind, payload, request.msg_id)  # send, one call fewer
 
     async def request(self, to: str, kind: str, payload: Any = None, timeout_s: float = 5.0) -> Message:
         """Send and wait for the reply; ``LinkError`` when out of range or unanswered."""
-        msg = self.send(to, kind, payload)
+        msg = self._medium.transmit(self, to, kind, payload, None)  # what send does, one call fewer
         if msg is None:
             raise LinkError(f"{self.id}: {to} is out of radio range")
         loop = running_loop()
         fut = loop.create_future()
-        self._waiting[msg.msg_id] = fut
+        msg_id = msg.msg_id
+        waiting = self._waiting
+        waiting[msg_id] = fut
         expired: list[bool] = []  # set by the reply timer when it fires
         timer = None if timeout_s is None else _reply_timer(loop, timeout_s, fut, expired)
         try:
@@ -261,19 +292,20 @@ class Radio:
         finally:
             if timer is not None and not expired:
                 timer.cancel()
-            self._waiting.pop(msg.msg_id, None)
+            waiting.pop(msg_id, None)
         if expired:  # even if the reply came in the instant the timer fired
             raise LinkError(f"{self.id}: no reply from {to} within {timeout_s:g} s")
         return reply
 
-    async def receive(self) -> Message:
-        return await self._inbox.get()
+    def receive(self) -> Awaitable[Message]:
+        """The next message (an awaitable: the inbox's own wait, without a coroutine around it)."""
+        return self._inbox.get()
 
     def __aiter__(self):
         return self
 
-    async def __anext__(self) -> Message:
-        return await self._inbox.get()
+    def __anext__(self) -> Awaitable[Message]:
+        return self._inbox.get()  # as ``receive``: a node program's ``async for`` waits on the inbox directly
 
     def _deliver(self, msg: Message) -> None:
         fut = self._waiting.get(msg.reply_to) if msg.reply_to is not None else None
@@ -288,8 +320,9 @@ def _reply_timer(loop: asyncio.AbstractEventLoop, timeout_s: float, fut: asyncio
     """A request's deadline as a timer on its reply future. This sits on every exchange, so not
     asyncio.timeout, which cancels and uncancels the waiting task; but scheduled exactly as that
     would be (the same deadline, and call_soon when already due), so runs are unchanged."""
-    when = loop.time() + timeout_s
-    if when <= loop.time():
+    now_s = loop.time()  # one read: the loop's time does not move within a callback
+    when = now_s + timeout_s
+    if when <= now_s:
         return loop.call_soon(_expire, fut, expired)
     return loop.call_at(when, _expire, fut, expired)
 
@@ -359,11 +392,12 @@ class InProcessMedium(Medium):
 
     def transmit(self, sender: Radio, to: str, kind: str, payload: Any, reply_to: int | None) -> Message | None:
         self.sent += 1
-        pair = self._pair(sender.id, to)
-        if pair is None or not self.link.hears(pair[0].position(), pair[1].position(), self._rng):
+        radios = self._radios  # _pair, inlined: this runs on every transmission
+        ra, receiver = radios.get(sender.id), radios.get(to)
+        if (ra is None or receiver is None or (ra.ground and receiver.ground and not self.ground_to_ground)
+                or not self.link.hears(ra.position(), receiver.position(), self._rng)):
             return None
         msg = Message(next(self._ids), sender.id, to, kind, payload, clock.now(), reply_to)
-        receiver = pair[1]
         self.delivered += 1
         if self._on_contact is not None and self._contacts_wanted():
             self._on_contact("contact", {"t": msg.sent_at_s, "sender": sender.id, "receiver": to, "kind": kind,

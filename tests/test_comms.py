@@ -362,3 +362,68 @@ def test_medium_of_a_configuration():
     vehicle.state = SimpleNamespace(position=hail.Vec3(0.1, 0.1, 1.0))  # the radio follows the live state
     assert medium.can_reach("ferry1", "user1") and not medium.can_reach("ferry1", "user2")
     assert not medium.can_reach("user1", "user2")
+
+
+# -- the fast paths pinned against the general ones -----------------------------------------------
+
+
+@pytest.mark.parametrize("horizontal", [True, False])
+def test_disk_link_hears_exactly_what_in_range_says(horizontal):
+    """``hears`` inlines ``in_range`` with the limit computed once: the same answer everywhere,
+    the boundary (to the last bit) included."""
+    link = DiskLink(0.2, horizontal)
+    rng = np.random.default_rng(3)
+    a = (1.0, 1.0, 0.5)
+    limit_m = 0.2 * (1 + 1e-9)
+    for _ in range(2000):
+        angle, up = rng.uniform(0, 2 * math.pi), rng.uniform(-0.1, 0.1)
+        r = limit_m * (1 + rng.choice([-1, 1]) * rng.uniform(0, 1e-12)) if rng.random() < 0.5 else rng.uniform(0, 0.4)
+        b = (a[0] + r * math.cos(angle), a[1] + r * math.sin(angle), a[2] + (0.0 if horizontal else up))
+        d_m = math.hypot(a[0] - b[0], a[1] - b[1]) if horizontal else math.dist(a, b)
+        assert link.hears(a, b, RNG) == link.in_range(a, b) == (d_m <= limit_m)
+    assert link == DiskLink(0.2, horizontal) and hash(link) == hash(DiskLink(0.2, horizontal))
+
+
+def test_a_message_is_frozen_and_compares_by_its_fields():
+    """``Message`` fills its slots directly, but behaves as the generated frozen dataclass."""
+    import dataclasses
+
+    msg = Message(7, "ferry1", "user1", "visit", {"k": 1}, 2.5)
+    assert (msg.msg_id, msg.sender, msg.receiver, msg.kind, msg.payload, msg.sent_at_s, msg.reply_to) == \
+        (7, "ferry1", "user1", "visit", {"k": 1}, 2.5, None)
+    assert msg == Message(7, "ferry1", "user1", "visit", {"k": 1}, 2.5, None) != Message(8, "f", "u", "v", None, 0.0)
+    assert Message(1, "a", "b", "k", None, 0.0, reply_to=3).reply_to == 3
+    assert [f.name for f in dataclasses.fields(Message)] == ["msg_id", "sender", "receiver", "kind", "payload",
+                                                              "sent_at_s", "reply_to"]
+    assert repr(msg) == ("Message(msg_id=7, sender='ferry1', receiver='user1', kind='visit', payload={'k': 1}, "
+                         "sent_at_s=2.5, reply_to=None)")
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        msg.kind = "other"
+    with pytest.raises(TypeError):
+        Message(1, "a", "b")
+
+
+async def test_a_radio_the_medium_does_not_hold_cannot_transmit():
+    """``transmit`` looks the sender up by id, as the observations do: a radio of another medium is unheard."""
+    medium, ground, ferry, _ = two_nodes()
+    other, *_ = two_nodes()
+    stranger = other.attach("ghost", lambda: (0.0, 0.0, 0.0))
+    assert medium.transmit(stranger, "user1", "hello", None, None) is None
+    assert (medium.sent, medium.delivered) == (1, 0) and ground._inbox.empty()
+
+
+async def test_receive_and_async_for_wait_on_the_inbox():
+    medium, ground, ferry, _ = two_nodes()
+    waiting = asyncio.ensure_future(ground.receive())
+    await asyncio.sleep(0)
+    assert not waiting.done()
+    sent = ferry.send("user1", "one")
+    assert await waiting is sent
+    ferry.send("user1", "two")
+    ferry.send("user1", "three")
+    got = []
+    async for msg in ground:
+        got.append(msg.kind)
+        if len(got) == 2:
+            break
+    assert got == ["two", "three"] and ground._inbox.empty()
