@@ -12,6 +12,8 @@ from . import clock
 class Recorder:
     def __init__(self, sink: Callable[[str, dict], None] | None = None, keep: bool = True):
         self._sink = sink
+        # an event stream says whether anyone follows it: then a record nobody would see is not built
+        self._sink_wanted = getattr(sink, "listening", lambda: sink is not None)
         self._keep = keep
         self._series: dict[str, list[tuple[float, str | None, Any]]] = defaultdict(list)
 
@@ -20,7 +22,7 @@ class Recorder:
         t = clock.now()
         if self._keep:
             self._series[name].append((t, vehicle, value))
-        if self._sink is not None:
+        if self._sink is not None and self._sink_wanted():
             self._sink("variable", {"t": t, "vehicle": vehicle, "name": name, "value": value, **tags})
 
     def series(self, name: str, vehicle: str | None = None) -> list[tuple[float, Any]]:
