@@ -53,6 +53,23 @@ def test_delivery_log_notes_only_rises():
     assert set(arrivals) == {(1, 0), (1, 2), (2, 0)}
 
 
+def test_delivery_log_merge_is_store_merge_then_note():
+    """A visit's one-pass ``DeliveryLog.merge`` leaves the marks and the rows the general path leaves."""
+    rng = np.random.default_rng(5)
+    fast_store, slow_store = Store(5), Store(5)
+    fast, slow = DeliveryLog(), DeliveryLog()
+    for step in range(300):
+        t_s, user = float(step), int(rng.integers(5))
+        other = rng.integers(0, 40, 5) + step // 4  # marks that keep rising, not always
+        theirs = other if step % 2 else [int(m) for m in other]  # numpy marks or plain ones
+        fast.merge(t_s, user, fast_store, theirs)
+        old = slow_store.merge(theirs)
+        slow.note(t_s, user, old, slow_store.hwm)
+        assert fast_store.hwm == slow_store.hwm and all(type(m) is int for m in fast_store.hwm)
+    assert fast.rows == slow.rows and len(fast.rows) > 50
+    assert all(type(r[3]) is int for r in fast.rows)
+
+
 # -- dissemination on a hand-made log -------------------------------------------------------------
 
 

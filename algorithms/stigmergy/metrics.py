@@ -92,9 +92,10 @@ def service_convergence_time(visits_by_user: list[list[tuple[float, str]]], ferr
     latest = 0.0
     for visits in visits_by_user:
         intervals = service_intervals(visits)
+        lengths = [iv for _, iv in intervals]
         found = None
         for j in range(window - 1, len(intervals)):
-            chunk = [iv for _, iv in intervals[j - window + 1: j + 1]]
+            chunk = lengths[j - window + 1: j + 1]  # the last `window` intervals up to j
             if max(chunk) - min(chunk) <= tolerance_s:
                 found = intervals[j][0]
                 break

@@ -13,7 +13,7 @@ from hail import HailError, LinkError, clock
 
 from ..autonomy import gate_closed, layer_of, wait_for_autonomy
 from . import rules
-from .datastore import DeliveryLog, Store, generated_by
+from .datastore import DeliveryLog, Marks, Store, generated_by
 
 VISIT, VISITED = "visit", "visited"
 
@@ -36,21 +36,23 @@ class UserNode:
         return rules.pheromone(t_s - self.last_visit_s, self.decay_s)
 
     def visit(self, t_s: float, ferry_id: str, ferry_marks) -> tuple[float, object]:
-        level = self.pheromone(t_s)
-        self.store.hwm[self.index] = generated_by(t_s, self.packet_period_s)
-        old = self.store.merge(ferry_marks)
-        self.log.note(t_s, self.index, old, self.store.hwm)
+        level = rules.pheromone(t_s - self.last_visit_s, self.decay_s)  # self.pheromone(t_s), one call fewer
+        hwm = self.store.hwm
+        hwm[self.index] = generated_by(t_s, self.packet_period_s)
+        self.log.merge(t_s, self.index, self.store, ferry_marks)
         self.last_visit_s = t_s
         self.visits.append((t_s, ferry_id))
-        return level, self.store.hwm.copy()
+        return level, Marks(hwm)  # a copy: the reply must not change with our store
 
     async def run(self, radio) -> None:
+        answered = self._answered
         async for msg in radio:
             if msg.kind == VISIT:
-                last = self._answered.get(msg.sender)
-                if last is None or last[0] != msg.payload["visit"]:  # a retried visit gets the same answer
-                    level, marks = self.visit(clock.now(), msg.sender, msg.payload["marks"])
-                    last = self._answered[msg.sender] = (msg.payload["visit"], {"pheromone": level, "marks": marks})
+                sender, payload = msg.sender, msg.payload
+                last = answered.get(sender)
+                if last is None or last[0] != payload["visit"]:  # a retried visit gets the same answer
+                    level, marks = self.visit(clock.now(), sender, payload["marks"])
+                    last = answered[sender] = (payload["visit"], {"pheromone": level, "marks": marks})
                 radio.reply(msg, VISITED, last[1])
 
 
@@ -74,9 +76,10 @@ class Ferry:
         self.pauses: list[tuple[float, float | None]] = []  # (gate seen closed at t, resumed at t or None)
         self.failure: HailError | None = None  # why this ferry's program ended before the run did
 
-    def _set_speed(self, speed_m_s: float) -> None:
+    def _set_speed(self, speed_m_s: float, t_s: float | None = None) -> None:
+        """Take ``speed_m_s`` from now (``t_s``: now, when the caller has just read the clock)."""
         self.speed_m_s = speed_m_s
-        self.speeds.append((clock.now(), speed_m_s))
+        self.speeds.append((clock.now() if t_s is None else t_s, speed_m_s))
         self.recorder.record("requested_speed_m_s", speed_m_s, self.agent.id)
 
     async def exchange(self, user_id: str):
@@ -84,7 +87,7 @@ class Ferry:
         of the range) is retried until ``exchange_timeout_s``; the user answers a retry of the same visit
         with the reply it already gave, so each visit reads and resets the pheromone once."""
         p = self.p
-        payload = {"visit": len(self.contacts), "marks": self.store.hwm.copy()}
+        payload = {"visit": len(self.contacts), "marks": Marks(self.store.hwm)}  # a copy, as sent
         deadline_s = clock.now() + p.exchange_timeout_s
         attempt_s = p.exchange_retry_s + self.radio.association_delay_s
         while True:
@@ -123,11 +126,13 @@ class Ferry:
                 await self._pause()
                 continue  # the same leg again, from wherever the vehicle now holds
             reply = await self.exchange(user_id)
-            level = reply.payload["pheromone"]
-            self.store.update(reply.payload["marks"])
-            self.contacts.append((clock.now(), self.next_user, level))
+            answer = reply.payload
+            level = answer["pheromone"]
+            self.store.update(answer["marks"])
+            t_s = clock.now()  # one instant: no await until the next leg
+            self.contacts.append((t_s, self.next_user, level))
             self.recorder.record("pheromone", level, self.agent.id, user=user_id)
-            self._set_speed(rules.speed_for(level, p.s_min, p.s_max))
+            self._set_speed(rules.speed_for(level, p.s_min, p.s_max), t_s)
             self.next_user = (self.next_user + 1) % len(self.route)
 
     async def _pause(self) -> None:
