@@ -12,12 +12,13 @@ for virtual loops, the loop's raw time for real ones).
 from __future__ import annotations
 
 import asyncio
+import functools
 import math
 from asyncio.futures import _set_result_unless_cancelled
 
 from .commands import as_number, as_timeout
 from .errors import CommandRejected, Reason, WaitTimeout
-from .vloop import running
+from .vloop import VirtualTimeLoop, running
 
 _EPOCH_ATTR = "_hail_epoch_s"  # kept on the loop object itself: read on every now()
 
@@ -25,16 +26,18 @@ _EPOCH_ATTR = "_hail_epoch_s"  # kept on the loop object itself: read on every n
 def set_epoch(loop: asyncio.AbstractEventLoop | None = None) -> None:
     """Make ``now()`` read 0 at this instant on ``loop`` (the running loop by default)."""
     loop = loop or asyncio.get_running_loop()
-    setattr(loop, _EPOCH_ATTR, loop.time())
+    if isinstance(loop, VirtualTimeLoop):
+        loop.set_epoch()  # which also rewrites the now() its thread reads
+    else:
+        setattr(loop, _EPOCH_ATTR, loop.time())
 
 
-def now() -> float:
-    """Seconds since the run's epoch, on the running loop's clock."""
-    loop = running.loop
-    if loop is not None:  # a virtual loop runs in this thread: read it directly (same value as below)
-        return loop._virtual_now_s - loop._hail_epoch_s
-    loop = asyncio.get_running_loop()
-    return loop.time() - getattr(loop, _EPOCH_ATTR, 0.0)
+# now(): seconds since the run's epoch, on the running loop's clock. A C-level callable with no
+# Python frame: where a virtual loop runs, the value that loop keeps up to date in its thread's
+# ``running.now_s``; elsewhere ``running.now_s`` computes ``loop.time() - epoch`` of the running loop
+# (RuntimeError without one). It is read far more often than the clock moves.
+now = functools.partial(getattr, running, "now_s")
+now.__doc__ = "Seconds since the run's epoch, on the running loop's clock."
 
 
 def _finite(value, name: str, command: str) -> float:

@@ -44,8 +44,22 @@ from .errors import DeadlockError, LivelockError
 running_loops: dict[int, "VirtualTimeLoop"] = {}
 
 
+class _LoopNow:
+    """``running.now_s`` in a thread where no virtual loop runs: the running loop's clock from its epoch."""
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            return self
+        loop = asyncio.get_running_loop()
+        return loop.time() - getattr(loop, "_hail_epoch_s", 0.0)
+
+
 class _Running(threading.local):
     loop: "VirtualTimeLoop | None" = None  # the same, for the calling thread (one attribute read)
+    # While a virtual loop runs in this thread, an attribute of the thread's own that shadows this:
+    # the loop's time from its epoch, rewritten whenever either changes (hail.clock.now() reads it
+    # ~30 times a ferry leg; the loop's clock moves about once).
+    now_s = _LoopNow()
 
 
 running = _Running()
@@ -376,6 +390,7 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
             outer = running_loops.get(thread_id)
             running_loops[thread_id] = self
         running.loop = self
+        self._publish_now()
         _watchdog.ensure(self)
         try:
             super().run_forever()
@@ -386,6 +401,23 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
                 else:
                     running_loops[thread_id] = outer
                 running.loop = outer
+                if outer is None:
+                    running.__dict__.pop("now_s", None)  # back to the running (real) loop's clock
+                else:
+                    outer._publish_now()
+
+    def _publish_now(self) -> None:
+        """What ``hail.clock.now()`` reads in this loop's thread: the clock from the run's epoch."""
+        running.now_s = self._virtual_now_s - self._hail_epoch_s
+
+    def set_epoch(self) -> None:
+        """``hail.clock.set_epoch``: ``now()`` reads 0 from this instant. From the loop's own thread
+        (or before it runs): the published ``now()`` is that thread's."""
+        if self.is_running() and running.loop is not self:
+            raise RuntimeError("set the epoch of a running virtual loop from its own thread")
+        self._hail_epoch_s = self._virtual_now_s
+        if running.loop is self:
+            self._publish_now()
 
     def _interrupt_callback(self) -> None:
         message = str(self._livelock_error(f"a callback ran over {self.livelock_after_s:g} s without yielding"))
@@ -425,6 +457,7 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         self._virtual_now_s = target_s
         self._progress_wall_s = wall_s
         self._unstick()
+        running.now_s = self._virtual_now_s - self._hail_epoch_s  # _publish_now, inline
 
     def _unstick(self) -> None:
         """asyncio runs a timer once ``when < time() + clock resolution``. Past ~2**24 s that sum rounds
@@ -434,6 +467,7 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
         now_s = self._virtual_now_s
         if scheduled and scheduled[0][0] <= now_s and now_s + self._clock_resolution <= scheduled[0][0]:
             self._virtual_now_s = math.nextafter(now_s, math.inf)
+            self._publish_now()
 
 
 class _Watchdog:

@@ -500,3 +500,100 @@ def test_a_failing_callback_is_reported_as_handle_run_reports_it():
         assert len(seen) == 1
     finally:
         loop.close()
+
+
+# -- clock.now() reads what the loop publishes ------------------------------------------------
+
+
+def test_clock_now_is_the_loops_time_from_its_epoch_at_every_step():
+    async def main():
+        loop = asyncio.get_running_loop()
+        seen = []
+
+        def look():
+            seen.append(clock.now() == loop.time() - loop._hail_epoch_s)
+
+        assert clock.now() == 0.0
+        clock.set_epoch()  # at 0
+        await asyncio.sleep(3.0)
+        look()
+        clock.set_epoch()
+        assert clock.now() == 0.0
+        for t in (0.5, 0.25, 2.0 ** 25):  # the last one past 2**24 s, where the loop nudges its clock
+            loop.call_later(t, look)
+            await asyncio.sleep(t)
+            look()
+        loop.call_at(loop.time(), look)  # due exactly now, late in a long run
+        await asyncio.sleep(0)
+        await asyncio.sleep(0)
+        look()
+        return seen, clock.now(), loop.time()
+
+    seen, now_s, time_s = run_in_thread(main())
+    assert seen and all(seen)
+    assert now_s == time_s - 3.0
+
+
+def test_clock_now_is_per_thread_and_ends_with_the_loop():
+    import concurrent.futures
+
+    async def main(sleep_s):
+        clock.set_epoch()
+        for _ in range(20):
+            await asyncio.sleep(sleep_s)
+            await asyncio.sleep(0)  # let the other thread run in between
+        return clock.now()
+
+    with concurrent.futures.ThreadPoolExecutor(2) as pool:
+        runs = [pool.submit(run_virtual, main(s)) for s in (1.0, 3.0)]
+        assert [r.result(timeout=20) for r in runs] == [20.0, 60.0]
+    assert run_virtual(main(0.5)) == 10.0  # and one in this thread
+    with pytest.raises(RuntimeError):
+        clock.now()  # no loop runs here any more
+
+    async def on_a_real_loop():
+        before_s = asyncio.get_running_loop().time()
+        now_s = clock.now()
+        return before_s <= now_s <= asyncio.get_running_loop().time()
+
+    real = asyncio.SelectorEventLoop()
+    try:  # after a virtual loop ran in this thread, a real loop's clock
+        assert not is_virtual(real) and real.run_until_complete(on_a_real_loop())
+    finally:
+        real.close()
+
+
+def test_set_epoch_of_a_running_virtual_loop_from_another_thread_is_refused():
+    async def main():
+        loop = asyncio.get_running_loop()
+        await asyncio.sleep(5)
+        errors = []
+
+        def other():
+            try:
+                clock.set_epoch(loop)
+            except RuntimeError as exc:
+                errors.append(exc)
+
+        th = threading.Thread(target=other)
+        th.start()
+        th.join()
+        return errors, clock.now()
+
+    errors, now_s = run_virtual(main())
+    assert len(errors) == 1 and now_s == 5.0
+
+
+def test_set_epoch_before_the_loop_runs():
+    loop = new_virtual_loop()
+    try:
+        loop.run_until_complete(asyncio.sleep(2.0))
+        clock.set_epoch(loop)
+
+        async def read():
+            await asyncio.sleep(1.0)
+            return clock.now()
+
+        assert loop.run_until_complete(read()) == 1.0
+    finally:
+        loop.close()
