@@ -20,7 +20,7 @@ from .commands import as_number, as_timeout
 from .errors import CommandRejected, Reason, WaitTimeout
 from .vloop import VirtualTimeLoop, running
 
-_EPOCH_ATTR = "_hail_epoch_s"  # kept on the loop object itself: read on every now()
+_EPOCH_ATTR = "_hail_epoch_s"  # kept on the loop object itself (a virtual loop publishes now() from it)
 
 
 def set_epoch(loop: asyncio.AbstractEventLoop | None = None) -> None:
