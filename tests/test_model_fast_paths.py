@@ -175,3 +175,24 @@ def test_a_flights_instant_hold_is_the_general_plan():
         f.hold(t_s)
         assert bits(f.motion) == bits(expected_motion)
         assert f.touchdown_s == expected_touchdown
+
+
+# -- the drivers' sample constructor ---------------------------------------------------------------
+
+
+def test_make_telemetry_builds_what_the_constructor_builds():
+    import dataclasses
+
+    from hail.driver_kit import TELEMETRY_FIELDS, make_telemetry
+    from hail.types import Telemetry
+
+    assert TELEMETRY_FIELDS == tuple(f.name for f in dataclasses.fields(Telemetry))  # every field, in order
+    values = (12.5, Vec3(1.0, -0.0, 3.0), Vec3(0.5, 0.0, 0.0), 0.0, True, True, False, True, 0.75, "GOTO",
+              Vec3(4.0, 5.0, 6.0))
+    built, constructed = make_telemetry(*values), Telemetry(*values)
+    assert type(built) is Telemetry and built == constructed and hash(built) == hash(constructed)
+    assert all(getattr(built, name) is getattr(constructed, name) for name in TELEMETRY_FIELDS)
+    assert repr(built) == repr(constructed)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        built.mode = "HOLD"  # type: ignore[misc]
+    assert dataclasses.replace(built, connected=True) == Telemetry(*values[:6], True, *values[7:])

@@ -16,7 +16,7 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from hail import clock
 from hail.driver import Driver, RunContext, VehicleSpec
-from hail.driver_kit import LinkGuard, TelemetryQueue, call_at_run_time
+from hail.driver_kit import LinkGuard, TelemetryQueue, call_at_run_time, make_telemetry
 from hail.errors import CommandRejected, Reason
 from hail.model import Flight
 from hail.types import Telemetry, Vec3
@@ -105,17 +105,9 @@ class SimDriver(Driver):
         # _battery_at, without the call when the battery does not drain (on the ground, or no drain set)
         battery = self._battery if self._air_since_s is None or not self.opts.battery_drain_per_s \
             else self._battery_at(t_s)
-        return Telemetry(
-            time_s=t_s,
-            position=position,
-            velocity=velocity,
-            armed=f.armed,
-            in_air=f.in_air,
-            connected=self._link.connected,
-            battery_fraction=battery,
-            mode=self._mode,
-            target=self._target,
-        )
+        # time, position, velocity, yaw, armed, in air, connected, position known, battery, mode, target
+        return make_telemetry(t_s, position, velocity, 0.0, f.armed, f.in_air, self._link.connected, True, battery,
+                              self._mode, self._target)
 
     def _battery_at(self, t_s: float) -> float:
         if self._air_since_s is None or not self.opts.battery_drain_per_s:  # no drain: max(0, b - 0) is b
