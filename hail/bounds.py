@@ -168,9 +168,61 @@ class Geofence:
 
     def exit_time_s(self, p, v) -> float:
         """How long a vehicle at ``p`` moving at constant ``v`` stays inside (inf if forever, 0 if outside)."""
+        edges = self._exit_edges
+        if edges is not None:
+            return self._convex_exit_time_s(edges, p, v)
         if not self.contains(p):
             return 0.0
         return self._exit_time_inside_s(p, v)
+
+    @functools.cached_property
+    def _exit_edges(self) -> tuple | None:
+        """For a convex fence: (x1, y1, ex, ey, sign, -tolerance) per edge, in order: the edge vector as
+        ``_edge_vectors`` has it, and ``_convex_edges``' orientation and tolerance."""
+        convex = self._convex_edges
+        if convex is None:
+            return None
+        sign = 1.0 if geometry.signed_area(self.polygon) >= 0 else -1.0  # as _convex_edges orients
+        return tuple((x1, y1, ex, ey, sign, -c[4]) for (x1, y1, ex, ey), c in zip(self._edge_vectors, convex))
+
+    def _convex_exit_time_s(self, edges, p, v) -> float:
+        """``contains(p)`` and ``_exit_time_inside_s`` in one pass over a convex fence's edges.
+
+        ``contains`` tests ``dx * (y - y1) - dy * (x - x1) < -tol`` with (dx, dy) the edge vector times the
+        orientation's sign; that is ``sign * num`` bit for bit, num being the crossing's numerator
+        ``(x1 - x) * ey - (y1 - y) * ex`` (a difference's negation and a product's order are exact in
+        floating point), so the same test and the same crossings in the same arithmetic."""
+        x, y, z = p[0], p[1], p[2]
+        lo_m, hi_m = self.altitude_min_m, self.altitude_max_m
+        if not lo_m <= z <= hi_m:
+            return 0.0
+        vx, vy, vz = v[0], v[1], v[2]
+        t_exit = math.inf
+        if vz > 0:
+            t_exit = (hi_m - z) / vz
+        elif vz < 0:
+            t_exit = (lo_m - z) / vz
+        t_xy = math.inf
+        if vx or vy:
+            for x1, y1, ex, ey, sign, neg_tol in edges:
+                wx, wy = x1 - x, y1 - y
+                num = wx * ey - wy * ex
+                if sign * num < neg_tol:
+                    return 0.0  # outside this edge: contains(p) is False
+                denom = vx * ey - vy * ex
+                if denom:
+                    t = num / denom
+                    if 1e-12 < t < t_xy and -1e-12 <= (wx * vy - wy * vx) / denom <= 1 + 1e-12:
+                        t_xy = t
+            probe_s = t_xy / 2 if math.isfinite(t_xy) else 1.0
+            if not self._xy_inside(x + vx * probe_s, y + vy * probe_s):
+                return 0.0
+            t_exit = min(t_exit, t_xy)
+        else:
+            for x1, y1, ex, ey, sign, neg_tol in edges:
+                if sign * ((x1 - x) * ey - (y1 - y) * ex) < neg_tol:
+                    return 0.0
+        return max(0.0, t_exit)
 
     def _exit_time_inside_s(self, p, v) -> float:
         """``exit_time_s`` for a ``p`` known to be inside (``contains(p)``)."""

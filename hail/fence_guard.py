@@ -89,13 +89,11 @@ def _instant_hold_s(fence: Geofence, p0, v1: Vec3) -> float:
 
     The general path's state at 0 of the segment from ``p0`` at ``v1`` is ``p0`` (``x + v * 0.0 + 0.0``:
     the same value; only a zero's sign can differ, which no comparison or sum here sees), the path
-    from it to itself is ``contains(p0)`` (no crossing without a length), and ``exit_time_s`` would
-    test ``contains(p0)`` again."""
-    if not fence.contains(p0):
-        return 0.0
+    from it to itself is ``contains(p0)`` (no crossing without a length), and ``exit_time_s`` tests
+    ``contains(p0)`` itself (0 outside)."""
     if v1.norm() == 0:
-        return math.inf
-    return 0.0 + fence._exit_time_inside_s(p0, v1)
+        return math.inf if fence.contains(p0) else 0.0
+    return 0.0 + fence.exit_time_s(p0, v1)
 
 
 def last_safe_hold_s(fence, p0: Vec3, v0: Vec3, v1: Vec3, accel: float | None) -> float:
@@ -144,8 +142,10 @@ class FenceGuard:
         """Arm the guard for an accepted velocity command."""
         v = self._v
         fence = v.bounds.geofence
+        if fence is None:
+            return
         speed_m_s = velocity.norm()
-        if fence is None or speed_m_s == 0:
+        if speed_m_s == 0:
             return
         # Dead-reckon from the last sample: periodic telemetry can be up to a period old. (The sample's
         # own fields, as ``v.state`` would report them, without building a State per command.)
