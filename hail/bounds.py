@@ -307,13 +307,15 @@ class Bounds:
                     Reason.SPEED_LIMIT, f"speed {speed_m_s:g} m/s above limit {lim.max_speed_m_s:g} m/s", "goto"
                 )
             speed_m_s = lim.max_speed_m_s
-        if origin is not None:
+        if origin is not None and math.isfinite(lim.max_vertical_speed_m_s):  # (no vertical limit: no climb check)
             speed_m_s = self._check_climb(origin, target, speed_m_s)
         if fence is not None:
             if not fence.contains(target):
                 raise CommandRejected(Reason.OUT_OF_BOUNDS, f"target {_fmt(target)} outside the geofence", "goto")
-            # target is inside (checked above), so this is contains_path without re-testing the ends
-            if origin is not None and fence.contains(origin) and fence._path_crosses_boundary(origin, target):
+            # target is inside (checked above), so this is contains_path without re-testing the ends; a
+            # convex fence holds every straight path between two points it holds (no test needed at all)
+            if origin is not None and not fence.convex and fence.contains(origin) \
+                    and fence._path_crosses_boundary(origin, target):
                 raise CommandRejected(Reason.OUT_OF_BOUNDS, f"path to {_fmt(target)} leaves the geofence", "goto")
         return target, speed_m_s
 
@@ -321,9 +323,9 @@ class Bounds:
         """The speed whose vertical part along the straight path respects the vertical limit."""
         lim = self.limits
         dz = abs(target[2] - origin[2])
-        distance_m = math.hypot(target[0] - origin[0], target[1] - origin[1], target[2] - origin[2])
         if dz == 0 or not math.isfinite(lim.max_vertical_speed_m_s):
             return speed_m_s
+        distance_m = math.hypot(target[0] - origin[0], target[1] - origin[1], target[2] - origin[2])
         vertical_m_s = speed_m_s * (dz / distance_m)
         if vertical_m_s <= lim.max_vertical_speed_m_s:
             return speed_m_s
