@@ -15,10 +15,14 @@ more than the rounding error (Shewchuk's bound) and in exact rational arithmetic
 otherwise, so the verdict never depends on rounding. Coordinates are first
 scaled by a power of two (exact), so huge or tiny polygons neither overflow nor
 underflow.
+
+Verdicts are remembered per distinct polygon (its float vertices): a sweep validates the same
+fence for every run once.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from fractions import Fraction
 from typing import Iterable, Sequence
@@ -37,7 +41,23 @@ def polygon_problem(points) -> str | None:
     pts, problem = _as_points(points)
     if problem:
         return problem
-    return _Checker(pts).problem()
+    if _is_valid(tuple(pts)):
+        return None
+    return _Checker(pts).problem()  # the message names the input's own coordinates (a zero's sign too)
+
+
+@functools.lru_cache(maxsize=256)
+def _is_valid(pts: tuple[Point, ...]) -> bool:
+    """The verdict of the rules on these float vertices, once per distinct polygon (a sweep builds the
+    same fence and users' polygon for every run). The verdict is a function of the values: a zero's
+    sign, which the tuple key does not tell apart, changes no comparison of the rules."""
+    return _Checker(list(pts)).problem() is None
+
+
+@functools.lru_cache(maxsize=256)
+def _is_convex(pts: tuple[Point, ...]) -> bool:
+    checker = _Checker(list(pts))
+    return checker.problem() is None and checker.convex()
 
 
 def check_polygon(points, what: str = "polygon") -> tuple[Point, ...]:
@@ -53,8 +73,7 @@ def is_convex(points) -> bool:
     pts, problem = _as_points(points)
     if problem:
         return False
-    checker = _Checker(pts)
-    return checker.problem() is None and checker.convex()
+    return _is_convex(tuple(pts))
 
 
 def signed_area(points) -> float:

@@ -160,3 +160,31 @@ def test_the_inline_ray_casting_answers_as_the_reference_everywhere():
             compared += 1
             on_boundary += want
     assert compared > 10000 and on_boundary > 2000
+
+
+def test_remembered_verdicts_are_the_rules_verdicts():
+    """Validity and convexity are remembered per polygon: the answer from the memory (second ask)
+    is the rules' own, on valid, crossing, repeated-vertex and collinear polygons."""
+    import random
+
+    from hail.geometry import _Checker
+
+    rng = random.Random(77)
+    kinds = set()
+    for _ in range(400):
+        n = rng.randint(3, 7)
+        pts = [(float(rng.randint(-4, 4)), float(rng.randint(-4, 4))) for _ in range(n)]
+        checker = _Checker(list(pts))
+        want_problem = checker.problem()
+        want_convex = want_problem is None and checker.convex()
+        for _ in range(2):
+            assert polygon_problem(pts) == want_problem, pts
+            assert is_convex(pts) == want_convex, pts
+        kinds.add((want_problem or "valid").split(" ")[0] + str(want_convex))
+    assert len(kinds) >= 4  # valid convex, valid concave and several kinds of problem
+
+
+def test_a_remembered_polygon_names_the_callers_own_coordinates():
+    # The same values twice, a zero's sign apart: each message shows the vertices as given.
+    assert polygon_problem([(0.0, 0.0), (0.0, 0.0), (1.0, 1.0)]).endswith("same point (0, 0) (expected distinct vertices)")
+    assert "same point (-0, 0)" in polygon_problem([(-0.0, 0.0), (-0.0, 0.0), (1.0, 1.0)])
