@@ -15,7 +15,8 @@ from hail_algorithms.experiments.stigmergy.scenarios import point_at, scenario_c
 from hail_algorithms.stigmergy import Stigmergy
 from hail_algorithms.stigmergy.algorithm import first_user
 from hail_algorithms.stigmergy.datastore import DeliveryLog, Store, generated_by
-from hail_algorithms.stigmergy.metrics import dissemination_times, route_position, separations, service_intervals
+from hail_algorithms.stigmergy.metrics import (_dissemination_times_by_search, dissemination_times, route_position,
+                                              separations, service_intervals)
 from hail import registry
 
 
@@ -86,6 +87,50 @@ def test_dissemination_times_on_a_hand_made_log():
     assert sorted(dissemination_times(log, 3, 1.0, 12.0, 12.0).tolist()) == [6.0, 7.0, 8.0, 9.0]
     assert len(dissemination_times(log, 3, 1.0, 12.5, 100.0)) == 0
     assert len(dissemination_times(DeliveryLog(), 3, 1.0, 0.0, 100.0)) == 0
+
+
+def random_log(rng, users: int, visits: int, shuffled: bool = False) -> DeliveryLog:
+    """A log as visits write it: marks of every origin spread from user to user, in time order."""
+    stores = [Store(users) for _ in range(users)]
+    log = DeliveryLog()
+    for step in range(visits):
+        t_s = float(step // 2) * 0.7  # two visits at some instants
+        a, b = rng.choice(users, 2, replace=False)
+        stores[a].hwm[a] = step + 1
+        log.merge(t_s, int(b), stores[b], stores[a].hwm)
+    if shuffled:
+        rng.shuffle(log.rows)
+    return log
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_dissemination_times_equal_the_search_bit_for_bit(seed):
+    """The one-pass walk over a time-ordered log gives the search's array exactly; any other log
+    is searched."""
+    rng = np.random.default_rng(seed)
+    users = int(rng.integers(2, 6))
+    log = random_log(rng, users, 200)
+    period = [1.0, 0.3, 2.5][seed % 3]
+    end = log.rows[-1][0]
+    for start_s, end_s in [(0.0, end), (end * 0.9, end), (10.0, 20.0), (end + 1, end + 2), (5.6, 5.6)]:
+        fast = dissemination_times(log, users, period, start_s, end_s)
+        slow = _dissemination_times_by_search(log, users, period, start_s, end_s)
+        assert fast.dtype == slow.dtype and fast.shape == slow.shape and fast.tobytes() == slow.tobytes()
+    assert len(dissemination_times(log, users, period, 0.0, end)) > 20
+    fewer = users - 1  # rows of a user or origin beyond the ones asked about are ignored by both
+    assert (dissemination_times(log, fewer, period, 0.0, end).tobytes()
+            == _dissemination_times_by_search(log, fewer, period, 0.0, end).tobytes())
+    shuffled = random_log(np.random.default_rng(seed), users, 200, shuffled=True)
+    assert (dissemination_times(shuffled, users, period, 0.0, end).tobytes()
+            == _dissemination_times_by_search(shuffled, users, period, 0.0, end).tobytes())
+
+
+def test_dissemination_times_of_real_runs_equal_the_search(run_and_brute_force):
+    _, algo, _ = run_and_brute_force
+    n, period = len(algo.users), algo.params.packet_period_s
+    for start, end in [(0.0, algo.duration_s), (0.9 * algo.duration_s, algo.duration_s), (90.0, 120.0)]:
+        fast = dissemination_times(algo.log, n, period, start, end)
+        assert fast.tobytes() == _dissemination_times_by_search(algo.log, n, period, start, end).tobytes()
 
 
 # -- brute force over a real run's contacts ---------------------------------------------------------

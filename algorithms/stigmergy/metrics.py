@@ -45,7 +45,59 @@ def service_intervals(visits: list[tuple[float, str]]) -> list[tuple[float, floa
 def dissemination_times(log: DeliveryLog, users: int, packet_period_s: float, window_start_s: float,
                         window_end_s: float) -> np.ndarray:
     """Per packet: time from generation until every other user holds it, for packets whose
-    dissemination completed inside the window."""
+    dissemination completed inside the window (by origin, then packet)."""
+    segments = _completions(log.rows, users)
+    if segments is None:  # a log not written in time order: search it
+        return _dissemination_times_by_search(log, users, packet_period_s, window_start_s, window_end_s)
+    kept = [seg for seg in segments if window_start_s <= seg[3] <= window_end_s]
+    if not kept:
+        return np.zeros(0)
+    # Packets first_k..last_k completed at done_s: one row of the result each, done_s - k * period,
+    # computed as the search does it (int64 packet numbers times the period, then the difference).
+    lengths = np.array([last - first + 1 for _, first, last, _ in kept])
+    starts = np.cumsum(lengths) - lengths  # where each segment begins in the result
+    first_k = np.array([first for _, first, _, _ in kept])
+    k = np.arange(int(lengths.sum())) + np.repeat(first_k - starts, lengths)
+    done = np.repeat(np.array([done_s for _, _, _, done_s in kept]), lengths)
+    return done - k * packet_period_s
+
+
+def _completions(rows, users: int) -> list[tuple[int, int, int, float]] | None:
+    """``(origin, first_k, last_k, done_s)``: packets first_k..last_k of ``origin`` reached the last of
+    the other users at ``done_s``; ordered by origin, then packet. None unless the rows come in time
+    order, from time 0, with each user's mark of each origin rising (as a run writes them).
+
+    Walking the rows in time order, a packet is complete when the lowest mark of its origin over the
+    other users reaches it: the same instant as the latest first arrival the search takes. (The checks
+    are made in the walk: a separate scan of the rows costs more.)"""
+    held = [[0] * users for _ in range(users)]  # held[origin][user]
+    for origin in range(users):
+        held[origin][origin] = math.inf  # a user's own packets never hold up the lowest mark
+    lowest = [0] * users
+    found: list[list] = [[] for _ in range(users)]
+    last_t = 0.0  # the search counts from 0: an earlier time is not a run's
+    for t, u, o, mark in rows:
+        if t < last_t:
+            return None
+        last_t = t
+        if u == o or not (0 <= u < users and 0 <= o < users):
+            continue  # the search never looks at these
+        marks = held[o]
+        was = marks[u]
+        if mark <= was:
+            return None
+        marks[u] = mark
+        if was == lowest[o]:  # this user may have held the lowest mark up
+            now = min(marks)
+            if now > was:
+                found[o].append((o, was + 1, now, t))
+                lowest[o] = now
+    return [seg for segs in found for seg in segs]
+
+
+def _dissemination_times_by_search(log: DeliveryLog, users: int, packet_period_s: float, window_start_s: float,
+                                   window_end_s: float) -> np.ndarray:
+    """``dissemination_times`` for any log: per packet, the latest first arrival over the other users."""
     arrivals = log.arrival_times(users)
     out = []
     for origin in range(users):
