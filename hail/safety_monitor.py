@@ -34,6 +34,7 @@ again when its window ends, with the state at that instant.
 from __future__ import annotations
 
 import asyncio
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -125,10 +126,22 @@ def _least_distance_m(planes, x: float, y: float) -> float:
     return c
 
 
-def _core_disc(fence) -> tuple[float, float, float]:
+def _fence_shape(polygon, convex: bool):
+    """``(half-planes or None, core disc)`` of a fence polygon, computed once per distinct polygon: a
+    sweep builds the same fence for every vehicle of every run. The key tells a zero's sign apart
+    (the results are floats, and -0.0 == 0.0 as a key)."""
+    signs = tuple(math.copysign(1.0, c) for p in polygon for c in p)
+    return _fence_shape_of(tuple(polygon), signs, convex)
+
+
+@functools.lru_cache(maxsize=64)
+def _fence_shape_of(polygon, signs, convex: bool):
+    return (_half_planes(polygon) if convex else None), _core_disc(polygon)
+
+
+def _core_disc(poly) -> tuple[float, float, float]:
     """(x, y, radius): a disc about the vertices' mean that lies inside the polygon (radius -inf
     when the mean is outside, as it can be for a concave fence)."""
-    poly = fence.polygon
     cx, cy = sum(p[0] for p in poly) / len(poly), sum(p[1] for p in poly) / len(poly)
     inside = geometry.contains(poly, (cx, cy))
     return cx, cy, _clearance_m(poly, cx, cy)[0] if inside else -math.inf
@@ -230,9 +243,9 @@ class SafetyMonitor:
         self._fence = fence = vehicle.bounds.geofence
         # A convex fence: per edge its inward unit normal and offset, so that one pass over the edges
         # gives both "inside" and the clearance (the least signed distance to an edge's line).
-        self._half_planes = _half_planes(fence.polygon) if fence is not None and fence.convex else None
-        # A disc well inside the polygon, fixed: in it a vehicle is inside whatever its path.
-        self._core = _core_disc(fence) if fence is not None else (0.0, 0.0, -math.inf)
+        # And a disc well inside the polygon, fixed: in it a vehicle is inside whatever its path.
+        self._half_planes, self._core = _fence_shape(fence.polygon, fence.convex) if fence is not None \
+            else (None, (0.0, 0.0, -math.inf))
         # The fast path's bounds: within them a sample needs no other look while all is calm.
         core_m = self._core[2] + s.fence_margin_m
         self._calm_xy2 = core_m * core_m if core_m > 0 else (math.inf if fence is None else -1.0)

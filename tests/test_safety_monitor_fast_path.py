@@ -127,3 +127,18 @@ def test_the_disc_about_the_last_tested_point_is_forgotten_when_the_trip_distanc
         await mon.stop()
 
     run_virtual(main())
+
+
+def test_the_fence_shape_is_remembered_per_polygon_and_zero_sign():
+    """The monitor's per-fence geometry comes from a cache: the same values as computed afresh, and a
+    polygon differing only in a zero's sign is a polygon of its own."""
+    from hail.safety_monitor import _core_disc, _fence_shape
+
+    square = ((0.0, 0.0), (10.0, 0.0), (10.0, 10.0), (0.0, 10.0))
+    planes, core = _fence_shape(square, True)
+    assert planes == _half_planes(square) and core == _core_disc(square)
+    assert _fence_shape(list(square), True)[0] is planes  # remembered, whatever the sequence type
+    negative = ((-0.0, -0.0), (10.0, -0.0), (10.0, 10.0), (-0.0, 10.0))
+    planes_neg, _ = _fence_shape(negative, True)
+    assert planes_neg is not planes and planes_neg == _half_planes(negative)
+    assert _fence_shape(square, False)[0] is None  # a concave (or unknown) fence has no half-planes
