@@ -32,11 +32,12 @@ turns commands outside the connected state into ``LinkError``, timers on the run
 from __future__ import annotations
 
 import asyncio
+from dataclasses import fields
 from typing import AsyncIterator, Callable
 
 from . import clock
 from .errors import LinkError
-from .types import Telemetry
+from .types import Telemetry, fast_constructor
 from .vloop import running_loop
 
 _END = object()  # the queue's end sentinel: no sample is ever this object
@@ -129,41 +130,7 @@ def call_at_run_time(t_s: float, callback: Callable[..., object], *args) -> asyn
 
 
 #: ``Telemetry``'s fields in order: ``make_telemetry`` takes them all, positionally
-TELEMETRY_FIELDS = ("time_s", "position", "velocity", "yaw_deg", "armed", "in_air", "connected", "position_known",
-                    "battery_fraction", "mode", "target")
+TELEMETRY_FIELDS = tuple(f.name for f in fields(Telemetry))
 
-
-def _telemetry_maker() -> Callable[..., Telemetry]:
-    """``Telemetry(*fields)`` for a driver that builds a sample per event: the frozen dataclass's
-    ``__init__`` sets each field through ``object.__setattr__``; this sets the same slots through
-    their descriptors, about half the work, and gives the same object. Should ``Telemetry`` stop
-    being a slotted dataclass of exactly these fields without ``__post_init__``, it is its own
-    constructor again."""
-    fields = tuple(getattr(Telemetry, "__dataclass_fields__", ()))
-    if fields != TELEMETRY_FIELDS or tuple(getattr(Telemetry, "__slots__", ())) != TELEMETRY_FIELDS \
-            or hasattr(Telemetry, "__post_init__"):
-        return Telemetry
-    new = object.__new__
-    (set_time, set_position, set_velocity, set_yaw, set_armed, set_in_air, set_connected, set_known, set_battery,
-     set_mode, set_target) = (Telemetry.__dict__[name].__set__ for name in TELEMETRY_FIELDS)
-
-    def make_telemetry(time_s, position, velocity, yaw_deg, armed, in_air, connected, position_known,
-                       battery_fraction, mode, target) -> Telemetry:
-        tel = new(Telemetry)
-        set_time(tel, time_s)
-        set_position(tel, position)
-        set_velocity(tel, velocity)
-        set_yaw(tel, yaw_deg)
-        set_armed(tel, armed)
-        set_in_air(tel, in_air)
-        set_connected(tel, connected)
-        set_known(tel, position_known)
-        set_battery(tel, battery_fraction)
-        set_mode(tel, mode)
-        set_target(tel, target)
-        return tel
-
-    return make_telemetry
-
-
-make_telemetry = _telemetry_maker()
+#: ``Telemetry(*fields)`` for a driver that builds a sample per event, at about half the cost
+make_telemetry = fast_constructor(Telemetry)

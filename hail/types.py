@@ -118,16 +118,29 @@ class State:
 def fast_constructor(cls: type[T]) -> Callable[..., T]:
     """``cls(*values)`` (all fields, positionally) for a frozen dataclass, without the field-by-field
     ``object.__setattr__`` of its generated ``__init__`` (half its cost, on objects built for every
-    sample or command). The same object results: it needs a ``__dict__`` and no ``__post_init__``;
-    for any other class this returns ``cls`` itself."""
-    if hasattr(cls, "__slots__") or hasattr(cls, "__post_init__"):
-        return cls
+    sample or command). The same object results. A dataclass with ``__dict__`` gets it filled at once;
+    a slotted one (its own slots, exactly its fields) has each slot set through its descriptor, in a
+    function generated unrolled as dataclasses generate theirs. With a ``__post_init__``, or slots of
+    another shape, this returns ``cls`` itself."""
     names = tuple(f.name for f in fields(cls))
-    new, set_dict = object.__new__, object.__setattr__
+    if hasattr(cls, "__post_init__"):
+        return cls
+    new = object.__new__
+    own_slots = cls.__dict__.get("__slots__")
+    if own_slots is None:
+        if hasattr(cls, "__slots__"):
+            return cls
+        set_dict = object.__setattr__
 
-    def construct(*values) -> T:
-        obj = new(cls)
-        set_dict(obj, "__dict__", dict(zip(names, values)))
-        return obj
+        def construct(*values) -> T:
+            obj = new(cls)
+            set_dict(obj, "__dict__", dict(zip(names, values)))
+            return obj
 
-    return construct
+        return construct
+    if tuple(own_slots) != names:
+        return cls
+    scope = {"new": new, "cls": cls, **{f"set_{i}": cls.__dict__[n].__set__ for i, n in enumerate(names)}}
+    body = "".join(f"    set_{i}(obj, {n})\n" for i, n in enumerate(names))
+    exec(f"def construct({', '.join(names)}):\n    obj = new(cls)\n{body}    return obj\n", scope)
+    return scope["construct"]
