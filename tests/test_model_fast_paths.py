@@ -14,6 +14,7 @@ import random
 import pytest
 
 from hail.model import Flight
+from hail.model.kinematics import _STILL as PLANNED_STILL
 from hail.model.kinematics import INF, Motion, Segment, _along_line, plan_goto, plan_velocity, until_ground
 from hail.types import Vec3
 
@@ -44,13 +45,15 @@ def random_motion(rng: random.Random) -> Motion:
         dt_s = rng.choice([rng.uniform(0.0, 5.0), 1.0, 0.25])
         segments.append(Segment(t_s, random_vec(rng), random_vec(rng, 5.0), random_vec(rng, 2.0), t_s + dt_s))
         t_s += dt_s
-    segments.append(Segment(t_s, random_vec(rng), rng.choice([STILL, random_vec(rng, 5.0)]), STILL))
+    # the planners' own still vector (the fast paths know it), an equal one, or a motion
+    segments.append(Segment(t_s, random_vec(rng), rng.choice([PLANNED_STILL, STILL, random_vec(rng, 5.0)]),
+                            rng.choice([PLANNED_STILL, STILL])))
     return Motion(tuple(segments))
 
 
 def instants(rng: random.Random, motion: Motion) -> list[float]:
     knots = [s.t0_s for s in motion.segments] + [s.t1_s for s in motion.segments[:-1]]
-    return knots + [k + d for k in knots for d in (-1e-9, 1e-9)] + \
+    return knots + [k + d for k in knots for d in (-1e-9, 1e-9)] + [-0.0, 1e200, math.inf, math.nan] + \
         [rng.uniform(motion.start_time_s - 2.0, motion.end_time_s + 2.0) for _ in range(8)]
 
 

@@ -118,7 +118,8 @@ class Motion:
                 break
         else:
             seg = segments[0]
-        t0_s, (px, py, pz), (vx, vy, vz), (ax, ay, az), t1_s = seg
+        t0_s, (px, py, pz), v0, a, t1_s = seg
+        (vx, vy, vz), (ax, ay, az) = v0, a
         tc_s = t0_s if t0_s > t_s else t_s  # max(t_s, t0_s), ties and NaN resolved as max does
         dt = (t1_s if t1_s < tc_s else tc_s) - t0_s  # min(.., t1_s) - t0_s: Segment._dt
         h = 0.5 * dt * dt
@@ -127,6 +128,8 @@ class Motion:
             v = None
         elif t_s >= t1_s:
             v = _STILL  # past a finite final segment
+        elif v0 is _STILL and a is _STILL and -INF < dt < INF:
+            v = _STILL  # at rest: 0.0 + 0.0 * dt is 0.0 for any finite dt (the arrival, a hold)
         else:
             v = _tuple_new(Vec3, (vx + ax * dt, vy + ay * dt, vz + az * dt))
         self._at_s, self._at_p, self._at_v = t_s, p, v
