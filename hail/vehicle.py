@@ -92,7 +92,8 @@ class Vehicle:
         self._states: Broadcast[State] = Broadcast()
         self._waiters: list[tuple[Callable, asyncio.Future, bool]] = []  # _wait's (predicate, future, on_position)
         self._pump_task: asyncio.Task | None = None
-        self._watchdog: asyncio.TimerHandle | None = None
+        self._watchdog: asyncio.TimerHandle | None = None  # the staleness check, due at _stale_at
+        self._stale_at = math.inf  # loop time at which the latest sample is too old
         self._samples = False  # does the driver compute exact state on demand?
         self._state_cache: tuple | None = None  # (telemetry, time, target, autonomy, State)
         self._readiness_cache: tuple | None = None  # (telemetry, time, max age, verdict)
@@ -247,11 +248,13 @@ class Vehicle:
         if self._waiters:  # (those that look at the position only build no State for a sample that fails them)
             self._wake_waiters(tel, now_s, state)
         if not self._samples:
-            if self._watchdog is not None:
-                self._watchdog.cancel()
-            self._watchdog = running_loop().call_later(
-                self.max_telemetry_age_s * 1.001, self._check_readiness
-            )
+            # The staleness check is due max age after the latest sample. One timer serves a stream of
+            # samples: it moves the deadline along when it fires early (no timer made and cancelled
+            # per sample), and checks at the same instant the latest sample's own timer would have.
+            loop = running_loop()
+            self._stale_at = loop.time() + self.max_telemetry_age_s * 1.001
+            if self._watchdog is None:
+                self._watchdog = loop.call_at(self._stale_at, self._on_watchdog)
         if self.gate.on:
             reason, detail = self._readiness_of(tel, now_s)
             if reason is None and self._hold_off_timer is None:
@@ -260,6 +263,13 @@ class Vehicle:
                 self._judge(reason, detail)
         if self.safety_monitor is not None:
             self.safety_monitor.on_sample(tel)
+
+    def _on_watchdog(self) -> None:
+        if self._stale_at > self._watchdog.when():  # a newer sample came in: its deadline, not this one
+            self._watchdog = running_loop().call_at(self._stale_at, self._on_watchdog)
+            return
+        self._watchdog = None
+        self._check_readiness()
 
     def _check_readiness(self) -> None:
         if self.gate.on:

@@ -674,6 +674,24 @@ async def test_link_staleness_has_no_hold_off():
     await v.close()
 
 
+async def test_staleness_is_judged_the_age_limit_after_the_last_sample_however_many_came_before():
+    """One staleness timer serves a stream of samples: after 30 fresh ones it still closes the gate
+    exactly when the last sample turns too old, not at an earlier sample's deadline, and not later."""
+    mock, v, events = mock_vehicle(telemetry_period_s=0.1)
+    await fly(v)
+    await clock.sleep(3.05)  # some 30 periodic samples, each moving the deadline along
+    assert v.autonomy
+    last = v.telemetry
+    mock.drop_link()
+    for _ in range(500):  # 5 s: well past the age limit
+        await clock.sleep(0.01)
+        assert v.telemetry is last  # no sample after the drop
+    offs = [(t, e) for t, kind, e in events if kind == "event" and e["event"] == "autonomy_off"]
+    assert len(offs) == 1 and offs[0][1]["detail"].startswith("LINK_LOST")
+    assert offs[0][0] == pytest.approx(last.time_s + 1.0 * 1.001, abs=1e-9)
+    await v.close()
+
+
 async def test_a_goto_whose_braking_leaves_the_fence_is_rejected():
     """East at 5 m/s in a corridor |y| <= 3: a goto 1 m ahead and 1 m north would brake past
     the target out of the corridor, so it is refused, saying why; a far one is accepted."""
