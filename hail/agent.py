@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from . import clock
+from .commands import as_vec3
 from .types import State, Vec3, fast_constructor
 
 
@@ -25,9 +26,8 @@ class Command:
 
     async def arrived(self, tolerance_m: float | None = None, timeout_s: float | None = None, *,
                       horizontal_m: float | None = None, vertical_m: float | None = None) -> State:
-        v = self._agent._v  # MobilityAgent.arrived, one coroutine less (this sits on every leg)
-        return await v.gate.pending("arrived", v.arrived(self.target, tolerance_m, timeout_s,
-                                                         horizontal_m=horizontal_m, vertical_m=vertical_m))
+        v = self._agent._v  # MobilityAgent.arrived, two coroutines less (this sits on every leg)
+        return await v.gate.pending("arrived", v.arrival(self.target, tolerance_m, timeout_s, horizontal_m, vertical_m))
 
 
 _new_command = fast_constructor(Command)
@@ -99,5 +99,6 @@ class MobilityAgent:
 
         Cancelled with ``CommandCancelled`` if the gate closes meanwhile.
         """
-        return await self._v.gate.pending("arrived", self._v.arrived(
-            target, tolerance_m, timeout_s, horizontal_m=horizontal_m, vertical_m=vertical_m))
+        v = self._v
+        goal = as_vec3(target, "target", "arrived") if target is not None else v.target
+        return await v.gate.pending("arrived", v.arrival(goal, tolerance_m, timeout_s, horizontal_m, vertical_m))

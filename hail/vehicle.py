@@ -17,7 +17,7 @@ from __future__ import annotations
 import asyncio
 import math
 from dataclasses import replace
-from typing import Callable
+from typing import Awaitable, Callable
 
 from . import clock
 from .agent import Command, MobilityAgent
@@ -476,9 +476,11 @@ class Vehicle:
         when already due) and wins a tie with a matching state, as it would."""
         return await self._wait(predicate, as_timeout(timeout_s, "seconds", "timeout"), False)
 
-    async def _wait(self, predicate: Callable, limit_s: float | None, on_position: bool) -> State:
+    async def _wait(self, predicate: Callable, limit_s: float | None, on_position: bool,
+                    too_late: Callable[[], WaitTimeout] | None = None) -> State:
         """``wait_until``; with ``on_position`` the predicate is tried on the position alone, and a State
-        is built only for the sample that satisfies it (an arrival wait sees every sample)."""
+        is built only for the sample that satisfies it (an arrival wait sees every sample). At the
+        deadline it raises ``too_late()`` (default: ``WaitTimeout``)."""
         loop = running_loop()
         fut = loop.create_future()
         expired: list[bool] = []
@@ -505,7 +507,7 @@ class Vehicle:
             finally:
                 self._waiters.remove(waiter)
             if expired:
-                raise WaitTimeout(f"timed out after {limit_s:g} s")
+                raise too_late() if too_late is not None else WaitTimeout(f"timed out after {limit_s:g} s")
             if s is None:
                 raise LinkError(f"{self.id}: telemetry ended")
             return s
@@ -541,6 +543,12 @@ class Vehicle:
         """Within ``horizontal_m`` of ``target`` horizontally and ``vertical_m`` vertically; ``tolerance_m``
         sets both. The defaults allow for a GPS altitude estimate that wanders by tenths of a metre."""
         goal = as_vec3(target, "target", "arrived") if target is not None else self.target
+        return await self.arrival(goal, tolerance_m, timeout_s, horizontal_m, vertical_m)
+
+    def arrival(self, goal: Vec3 | None, tolerance_m: float | None, timeout_s: float | None,
+                horizontal_m: float | None, vertical_m: float | None) -> Awaitable[State]:
+        """``arrived`` at a ``goal`` already checked (an accepted goto's target): the tolerances are
+        checked now, and the wait is returned to be awaited (one coroutine less on every leg)."""
         if tolerance_m is not None:
             h_m = v_m = _tolerance(tolerance_m, "tolerance_m")
         else:
@@ -559,11 +567,11 @@ class Vehicle:
             dx, dy = p.x - gx, p.y - gy
             return dx * dx + dy * dy <= h2_m2 and abs(p.z - gz) <= v_m
 
-        try:
-            return await self._wait(there, timeout_s, True)
-        except WaitTimeout:
-            raise ArrivalTimeout(f"{self.id} did not reach {tuple(round(c, 2) for c in goal)} "
-                                 f"within {timeout_s:g} s") from None
+        def too_late() -> ArrivalTimeout:
+            return ArrivalTimeout(f"{self.id} did not reach {tuple(round(c, 2) for c in goal)} "
+                                  f"within {timeout_s:g} s")
+
+        return self._wait(there, timeout_s, True, too_late)
 
 
 def _tolerance(value, name: str) -> float:
