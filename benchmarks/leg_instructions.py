@@ -12,6 +12,7 @@ each run's set-up. Needs valgrind (Debian: ``apt-get install valgrind``).
 
 from __future__ import annotations
 
+import os
 import re
 import shutil
 import subprocess
@@ -35,7 +36,8 @@ def _child(runs: int) -> None:
 def _counted(runs: int) -> tuple[int, int]:
     """(legs, instructions) of a child running ``runs`` runs per row."""
     out = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null", sys.executable,
-                          __file__, "--child", str(runs)], capture_output=True, text=True, check=True)
+                          __file__, "--child", str(runs)], capture_output=True, text=True, check=True,
+                         env={**os.environ, "PYTHONHASHSEED": "0"})  # hash order moves the count by ~1 %
     legs = re.search(r"^legs (\d+)$", out.stdout, re.M)
     collected = re.search(r"Collected : (\d+)", out.stderr)
     if legs is None or collected is None:
