@@ -29,13 +29,13 @@ import numpy as np
 
 from . import clock
 from .errors import ConfigError, LinkError
-from .types import Vec3
+from .types import Vec3, fast_constructor
 from .vloop import running_loop
 
 PositionFn = Callable[[], Vec3]
 
 
-@dataclass(frozen=True, slots=True, init=False)
+@dataclass(frozen=True, slots=True)
 class Message:
     msg_id: int
     sender: str
@@ -45,22 +45,9 @@ class Message:
     sent_at_s: float
     reply_to: int | None = None
 
-    def __init__(self, msg_id: int, sender: str, receiver: str, kind: str, payload: Any, sent_at_s: float,
-                 reply_to: int | None = None):
-        # Frozen as the generated __init__ would leave it, but filled through the slots' own setters:
-        # the generated one goes through object.__setattr__ per field, at two messages an exchange.
-        _set_msg_id(self, msg_id)
-        _set_sender(self, sender)
-        _set_receiver(self, receiver)
-        _set_kind(self, kind)
-        _set_payload(self, payload)
-        _set_sent_at_s(self, sent_at_s)
-        _set_reply_to(self, reply_to)
 
-
-(_set_msg_id, _set_sender, _set_receiver, _set_kind, _set_payload, _set_sent_at_s, _set_reply_to) = (
-    Message.__dict__[name].__set__
-    for name in ("msg_id", "sender", "receiver", "kind", "payload", "sent_at_s", "reply_to"))
+#: ``Message(...)`` as the medium builds one per transmission, slots filled without ``object.__setattr__``
+_new_message = fast_constructor(Message)
 
 
 class LinkModel(Protocol):
@@ -397,7 +384,7 @@ class InProcessMedium(Medium):
         if (ra is None or receiver is None or (ra.ground and receiver.ground and not self.ground_to_ground)
                 or not self.link.hears(ra.position(), receiver.position(), self._rng)):
             return None
-        msg = Message(next(self._ids), sender.id, to, kind, payload, clock.now(), reply_to)
+        msg = _new_message(next(self._ids), sender.id, to, kind, payload, clock.now(), reply_to)
         self.delivered += 1
         if self._on_contact is not None and self._contacts_wanted():
             self._on_contact("contact", {"t": msg.sent_at_s, "sender": sender.id, "receiver": to, "kind": kind,

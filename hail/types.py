@@ -7,7 +7,7 @@ configured geodetic origin unless a name says otherwise.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import MISSING, dataclass, field, fields, replace
 from typing import Callable, NamedTuple, TypeVar
 
 T = TypeVar("T")
@@ -116,31 +116,67 @@ class State:
 
 
 def fast_constructor(cls: type[T]) -> Callable[..., T]:
-    """``cls(*values)`` (all fields, positionally) for a frozen dataclass, without the field-by-field
+    """A function that builds what ``cls(...)`` builds for a frozen dataclass, without the field-by-field
     ``object.__setattr__`` of its generated ``__init__`` (half its cost, on objects built for every
-    sample or command). The same object results. A dataclass with ``__dict__`` gets it filled at once;
-    a slotted one (its own slots, exactly its fields) has each slot set through its descriptor, in a
-    function generated unrolled as dataclasses generate theirs. With a ``__post_init__``, or slots of
-    another shape, this returns ``cls`` itself."""
-    names = tuple(f.name for f in fields(cls))
+    sample, command or message). It takes the arguments that ``__init__`` takes: the same names, order,
+    defaults (a ``default_factory`` called when its argument is left out) and keyword-only fields. A
+    dataclass with ``__dict__`` gets it filled at once; a slotted one (its own slots, exactly its fields)
+    has each slot set through its descriptor. The function is generated unrolled, as dataclasses generate
+    their ``__init__``. With a ``__post_init__``, a field left out of ``__init__`` (``init=False``), an
+    ``InitVar`` or ``ClassVar``, or slots of another shape, this returns ``cls`` itself."""
     if hasattr(cls, "__post_init__"):
         return cls
-    new = object.__new__
+    flds = fields(cls)
+    if len(flds) != len(cls.__dataclass_fields__) or not all(f.init for f in flds):
+        return cls  # pseudo-fields or init=False: the generated __init__ does more than fill the fields
+    names = tuple(f.name for f in flds)
     own_slots = cls.__dict__.get("__slots__")
+    scope: dict = {"__fc_new__": object.__new__, "__fc_cls__": cls, "__fc_factory__": _HAS_FACTORY}
     if own_slots is None:
         if hasattr(cls, "__slots__"):
             return cls
-        set_dict = object.__setattr__
-
-        def construct(*values) -> T:
-            obj = new(cls)
-            set_dict(obj, "__dict__", dict(zip(names, values)))
-            return obj
-
-        return construct
-    if tuple(own_slots) != names:
+        scope["__fc_set__"] = object.__setattr__
+        fill = ", ".join(f"{n!r}: {n}" for n in names)
+        body = f"    __fc_set__(obj, '__dict__', {{{fill}}})\n"
+    elif tuple(own_slots) == names:
+        scope.update({f"__fc_set_{i}__": cls.__dict__[n].__set__ for i, n in enumerate(names)})
+        body = "".join(f"    __fc_set_{i}__(obj, {n})\n" for i, n in enumerate(names))
+    else:
         return cls
-    scope = {"new": new, "cls": cls, **{f"set_{i}": cls.__dict__[n].__set__ for i, n in enumerate(names)}}
-    body = "".join(f"    set_{i}(obj, {n})\n" for i, n in enumerate(names))
-    exec(f"def construct({', '.join(names)}):\n    obj = new(cls)\n{body}    return obj\n", scope)
-    return scope["construct"]
+    params, factories = _parameters(flds, scope)
+    source = f"def construct({', '.join(params)}):\n{factories}    obj = __fc_new__(__fc_cls__)\n{body}    return obj\n"
+    exec(source, scope)
+    construct = scope["construct"]
+    construct.__qualname__ = f"fast_constructor({cls.__qualname__})"
+    return construct
+
+
+class _HasFactory:
+    """The default of an argument whose field has a ``default_factory`` (as dataclasses do)."""
+
+    __slots__ = ()
+
+    def __repr__(self) -> str:
+        return "<factory>"
+
+
+_HAS_FACTORY = _HasFactory()
+
+
+def _parameters(flds, scope: dict) -> tuple[list[str], str]:
+    """The generated constructor's parameters (as ``__init__``'s: keyword-only fields after a ``*``) and
+    the lines that call the default factories of arguments left out; the defaults go into ``scope``."""
+    positional, keyword = [], []
+    factories = ""
+    for i, f in enumerate(flds):
+        if f.default is not MISSING:
+            scope[f"__fc_default_{i}__"] = f.default
+            param = f"{f.name}=__fc_default_{i}__"
+        elif f.default_factory is not MISSING:
+            scope[f"__fc_make_{i}__"] = f.default_factory
+            param = f"{f.name}=__fc_factory__"
+            factories += f"    if {f.name} is __fc_factory__:\n        {f.name} = __fc_make_{i}__()\n"
+        else:
+            param = f.name
+        (keyword if f.kw_only else positional).append(param)
+    return positional + (["*", *keyword] if keyword else []), factories

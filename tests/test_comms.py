@@ -384,23 +384,46 @@ def test_disk_link_hears_exactly_what_in_range_says(horizontal):
     assert link == DiskLink(0.2, horizontal) and hash(link) == hash(DiskLink(0.2, horizontal))
 
 
-def test_a_message_is_frozen_and_compares_by_its_fields():
-    """``Message`` fills its slots directly, but behaves as the generated frozen dataclass."""
+def _hash_of(obj):
+    """The hash, or the error hashing raised (a message carrying a dict is not hashable)."""
+    try:
+        return hash(obj)
+    except TypeError as exc:
+        return str(exc)
+
+
+def test_the_mediums_message_is_the_dataclasss_message():
+    """The medium builds its messages with ``fast_constructor``: the object ``Message(...)`` builds, its
+    default, keywords, freezing, equality, hash and repr included."""
     import dataclasses
 
-    msg = Message(7, "ferry1", "user1", "visit", {"k": 1}, 2.5)
-    assert (msg.msg_id, msg.sender, msg.receiver, msg.kind, msg.payload, msg.sent_at_s, msg.reply_to) == \
-        (7, "ferry1", "user1", "visit", {"k": 1}, 2.5, None)
-    assert msg == Message(7, "ferry1", "user1", "visit", {"k": 1}, 2.5, None) != Message(8, "f", "u", "v", None, 0.0)
-    assert Message(1, "a", "b", "k", None, 0.0, reply_to=3).reply_to == 3
+    from hail.comms import _new_message
+
+    assert _new_message is not Message  # the fast constructor, not the fallback
+    for args, kw in [((7, "ferry1", "user1", "visit", {"k": 1}, 2.5), {}),
+                     ((7, "ferry1", "user1", "visit", {"k": 1}, 2.5, None), {}),
+                     ((1, "a", "b", "k", ("t", 1), 0.0), {"reply_to": 3}),
+                     ((), {"msg_id": 2, "sender": "s", "receiver": "r", "kind": "k", "payload": [1],
+                           "sent_at_s": -0.0})]:
+        built, constructed = _new_message(*args, **kw), Message(*args, **kw)
+        assert type(built) is Message and built == constructed and _hash_of(built) == _hash_of(constructed)
+        assert repr(built) == repr(constructed)
+        for f in dataclasses.fields(Message):
+            assert getattr(built, f.name) is getattr(constructed, f.name), f.name
+        with pytest.raises(dataclasses.FrozenInstanceError):
+            built.kind = "other"
+    msg = _new_message(7, "ferry1", "user1", "visit", {"k": 1}, 2.5)
+    assert msg != Message(8, "f", "u", "v", None, 0.0)
     assert [f.name for f in dataclasses.fields(Message)] == ["msg_id", "sender", "receiver", "kind", "payload",
                                                               "sent_at_s", "reply_to"]
     assert repr(msg) == ("Message(msg_id=7, sender='ferry1', receiver='user1', kind='visit', payload={'k': 1}, "
                          "sent_at_s=2.5, reply_to=None)")
-    with pytest.raises(dataclasses.FrozenInstanceError):
-        msg.kind = "other"
-    with pytest.raises(TypeError):
-        Message(1, "a", "b")
+    for bad_args, bad_kw in [((1, "a", "b"), {}), ((1, "a", "b", "k", None, 0.0, 3, 4), {}),
+                             ((1, "a", "b", "k", None, 0.0), {"reply_to": 3, "extra": 1}),
+                             ((1, "a", "b", "k", None, 0.0), {"msg_id": 1})]:
+        for make in (_new_message, Message):
+            with pytest.raises(TypeError):
+                make(*bad_args, **bad_kw)
 
 
 async def test_a_radio_the_medium_does_not_hold_cannot_transmit():

@@ -12,11 +12,15 @@ import pytest
 from hail.types import State, Telemetry, Vec3, fast_constructor
 
 
-def _same(built, constructed, cls) -> None:
+def _same(built, constructed, cls, fresh: tuple[str, ...] = ()) -> None:
+    """The same object; ``fresh`` fields are made by a default factory, per object: equal, not identical."""
     assert type(built) is cls
     assert built == constructed and repr(built) == repr(constructed)
     for f in dataclasses.fields(cls):
-        assert getattr(built, f.name) is getattr(constructed, f.name), f.name
+        if f.name in fresh:
+            assert getattr(built, f.name) == getattr(constructed, f.name), f.name
+        else:
+            assert getattr(built, f.name) is getattr(constructed, f.name), f.name
     with pytest.raises(dataclasses.FrozenInstanceError):
         setattr(built, dataclasses.fields(cls)[0].name, None)
 
@@ -37,8 +41,40 @@ def test_a_sample_is_the_constructors_sample():
     _same(make(*values), Telemetry(*values), Telemetry)
     odd = Vec3(math.nan, -0.0, 0.0)
     assert make(1.0, odd, *values[2:]).position is odd  # values are stored as given, not converted
+    _same(make(*values[:-1]), Telemetry(*values[:-1]), Telemetry)  # a field left out takes its default
+    at = Vec3()
+    _same(make(1.0, at, mode="X", armed=True), Telemetry(1.0, at, mode="X", armed=True), Telemetry)
     with pytest.raises(TypeError):
-        make(*values[:-1])  # every field, positionally: a missing one is an error, not a default
+        make(1.0)  # a field without a default is still required
+
+
+def test_it_takes_the_arguments_init_takes():
+    """Defaults, default factories (a fresh object per call), keyword-only fields, and the errors of a
+    missing, repeated or unknown argument, for a dataclass with ``__dict__`` and a slotted one."""
+    for slots in (False, True):
+        @dataclasses.dataclass(frozen=True, slots=slots)
+        class Rec:
+            a: int
+            tags: list = dataclasses.field(default_factory=list)
+            b: str = "b"
+            c: float = dataclasses.field(default=1.5, kw_only=True)
+            d: int = dataclasses.field(kw_only=True, default_factory=lambda: 7)
+            e: object = dataclasses.field(kw_only=True)
+
+        make = fast_constructor(Rec)
+        assert make is not Rec
+        tags = [2]
+        for args, kw, fresh in [((1,), {"e": None}, ("tags",)), ((1, tags, "x"), {"c": 0.5, "d": 1, "e": "e"}, ()),
+                                ((), {"a": 3, "b": "y", "e": 0}, ("tags",))]:
+            _same(make(*args, **kw), Rec(*args, **kw), Rec, fresh)
+        first, second = make(1, e=0), make(1, e=0)
+        assert first.tags == [] and first.tags is not second.tags  # the factory is called per object
+        for args, kw in [((), {"e": 0}), ((1,), {}), ((1, [], "b", 2.0), {"e": 0}), ((1,), {"a": 1, "e": 0}),
+                         ((1,), {"e": 0, "z": 1})]:
+            with pytest.raises(TypeError):
+                Rec(*args, **kw)
+            with pytest.raises(TypeError):
+                make(*args, **kw)
 
 
 def test_classes_it_cannot_shortcut_get_their_own_constructor():
@@ -58,6 +94,18 @@ def test_classes_it_cannot_shortcut_get_their_own_constructor():
     class Derived(Base):  # own slots ("b",) are not all its fields
         b: int
 
+    @dataclasses.dataclass(frozen=True)
+    class Derived_field:  # a field the generated __init__ fills (or leaves out) itself
+        x: float
+        y: float = dataclasses.field(default=0.0, init=False)
+
+    @dataclasses.dataclass(frozen=True)
+    class WithInitVar:
+        x: float
+        scale: dataclasses.InitVar[float] = 1.0
+
     assert fast_constructor(Checked) is Checked
+    assert fast_constructor(Derived_field) is Derived_field
+    assert fast_constructor(WithInitVar) is WithInitVar
     assert fast_constructor(Derived) is Derived
     assert fast_constructor(Base)(1) == Base(1)
