@@ -273,7 +273,16 @@ class Radio:
         waiting = self._waiting
         waiting[msg_id] = fut
         expired: list[bool] = []  # set by the reply timer when it fires
-        timer = None if timeout_s is None else _reply_timer(loop, timeout_s, fut, expired)
+        if timeout_s is None:
+            timer = None
+        else:
+            # The request's deadline as a timer on its reply future. This sits on every exchange, so
+            # not asyncio.timeout, which cancels and uncancels the waiting task; but scheduled exactly
+            # as that would be (the same deadline, and call_soon when already due), so runs are unchanged.
+            now_s = loop.time()  # one read: the loop's time does not move within a callback
+            when = now_s + timeout_s
+            timer = (loop.call_at(when, _expire, fut, expired) if when > now_s
+                     else loop.call_soon(_expire, fut, expired))
         try:
             reply = await fut
         finally:
@@ -295,23 +304,21 @@ class Radio:
         return self._inbox.get()  # as ``receive``: a node program's ``async for`` waits on the inbox directly
 
     def _deliver(self, msg: Message) -> None:
-        fut = self._waiting.get(msg.reply_to) if msg.reply_to is not None else None
-        if fut is not None:
-            if not fut.done():
-                fut.set_result(msg)
-        else:
-            self._inbox.put_nowait(msg)
-
-
-def _reply_timer(loop: asyncio.AbstractEventLoop, timeout_s: float, fut: asyncio.Future, expired: list):
-    """A request's deadline as a timer on its reply future. This sits on every exchange, so not
-    asyncio.timeout, which cancels and uncancels the waiting task; but scheduled exactly as that
-    would be (the same deadline, and call_soon when already due), so runs are unchanged."""
-    now_s = loop.time()  # one read: the loop's time does not move within a callback
-    when = now_s + timeout_s
-    if when <= now_s:
-        return loop.call_soon(_expire, fut, expired)
-    return loop.call_at(when, _expire, fut, expired)
+        reply_to = msg.reply_to
+        if reply_to is not None:
+            fut = self._waiting.get(reply_to)
+            if fut is not None:
+                if not fut.done():
+                    fut.set_result(msg)
+                return
+        inbox = self._inbox  # its put_nowait, inlined: once per delivered request
+        inbox._items.append(msg)
+        getters = inbox._getters
+        while getters:
+            getter = getters.popleft()
+            if not getter.done():
+                getter.set_result(None)
+                break
 
 
 def _expire(fut: asyncio.Future, expired: list) -> None:

@@ -450,3 +450,41 @@ async def test_receive_and_async_for_wait_on_the_inbox():
         if len(got) == 2:
             break
     assert got == ["two", "three"] and ground._inbox.empty()
+
+
+async def test_a_delivered_message_wakes_readers_as_the_inbox_does():
+    """``Radio._deliver`` puts a request in the inbox with ``_Mailbox.put_nowait``'s steps inlined: the
+    same first live reader woken, a cancelled one skipped, the rest left waiting, the same order."""
+    from hail.comms import _Mailbox
+
+    async def scenario(put) -> list:
+        inbox = _Mailbox()
+        got: list = []
+
+        async def reader(name):
+            got.append((name, await inbox.get()))
+
+        tasks = [asyncio.ensure_future(reader(n)) for n in ("a", "b", "c")]
+        await asyncio.sleep(0)
+        tasks[0].cancel()
+        await asyncio.sleep(0)
+        put(inbox, "m1")
+        put(inbox, "m2")
+        await asyncio.sleep(0)
+        await asyncio.sleep(0)
+        put(inbox, "m3")
+        await asyncio.sleep(0)
+        await asyncio.sleep(0)
+        put(inbox, "m4")  # nobody waits now: it stays queued
+        return got + [inbox.qsize(), [t.cancelled() for t in tasks]]
+
+    def through_a_radio(inbox, kind):
+        medium, ground, ferry, _ = two_nodes()
+        ground._inbox = inbox
+        ground._deliver(Message(1, "ferry1", "user1", kind, None, 0.0))
+
+    by_radio = await scenario(through_a_radio)
+    by_inbox = await scenario(lambda inbox, kind: inbox.put_nowait(Message(1, "ferry1", "user1", kind, None, 0.0)))
+    assert by_radio == by_inbox
+    assert [(name, msg.kind) for name, msg in by_radio[:2]] == [("b", "m1"), ("c", "m2")]
+    assert by_radio[2:] == [2, [True, False, False]]  # m3 and m4 wait for a reader
