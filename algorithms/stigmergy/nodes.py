@@ -88,10 +88,10 @@ class Ferry:
         with the reply it already gave, so each visit reads and resets the pheromone once."""
         p = self.p
         payload = {"visit": len(self.contacts), "marks": Marks(self.store.hwm)}  # a copy, as sent
-        deadline_s = clock.now() + p.exchange_timeout_s
+        started_s = clock.now()  # the first attempt starts now: one read for it and the deadline
+        deadline_s = started_s + p.exchange_timeout_s
         attempt_s = p.exchange_retry_s + self.radio.association_delay_s
         while True:
-            started_s = clock.now()
             try:
                 return await self.radio.request(user_id, VISIT, payload, min(attempt_s, deadline_s - started_s))
             except LinkError:
@@ -99,6 +99,7 @@ class Ferry:
                 if max(clock.now(), retry_at_s) >= deadline_s:
                     raise
             await clock.sleep_until(retry_at_s)
+            started_s = clock.now()
 
     async def run(self) -> None:
         """Fly the route until cancelled. A failure of this vehicle (not a closed gate) ends only this
