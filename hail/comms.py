@@ -29,13 +29,13 @@ import numpy as np
 
 from . import clock
 from .errors import ConfigError, LinkError
-from .types import Vec3
+from .types import Vec3, fast_constructor
 from .vloop import running_loop
 
 PositionFn = Callable[[], Vec3]
 
 
-@dataclass(frozen=True, slots=True, init=False)
+@dataclass(frozen=True, slots=True)
 class Message:
     msg_id: int
     sender: str
@@ -45,22 +45,9 @@ class Message:
     sent_at_s: float
     reply_to: int | None = None
 
-    def __init__(self, msg_id: int, sender: str, receiver: str, kind: str, payload: Any, sent_at_s: float,
-                 reply_to: int | None = None):
-        # Frozen as the generated __init__ would leave it, but filled through the slots' own setters:
-        # the generated one goes through object.__setattr__ per field, at two messages an exchange.
-        _set_msg_id(self, msg_id)
-        _set_sender(self, sender)
-        _set_receiver(self, receiver)
-        _set_kind(self, kind)
-        _set_payload(self, payload)
-        _set_sent_at_s(self, sent_at_s)
-        _set_reply_to(self, reply_to)
 
-
-(_set_msg_id, _set_sender, _set_receiver, _set_kind, _set_payload, _set_sent_at_s, _set_reply_to) = (
-    Message.__dict__[name].__set__
-    for name in ("msg_id", "sender", "receiver", "kind", "payload", "sent_at_s", "reply_to"))
+#: ``Message(...)`` as the medium builds one per transmission, slots filled without ``object.__setattr__``
+_new_message = fast_constructor(Message)
 
 
 class LinkModel(Protocol):
@@ -286,7 +273,16 @@ class Radio:
         waiting = self._waiting
         waiting[msg_id] = fut
         expired: list[bool] = []  # set by the reply timer when it fires
-        timer = None if timeout_s is None else _reply_timer(loop, timeout_s, fut, expired)
+        if timeout_s is None:
+            timer = None
+        else:
+            # The request's deadline as a timer on its reply future. This sits on every exchange, so
+            # not asyncio.timeout, which cancels and uncancels the waiting task; but scheduled exactly
+            # as that would be (the same deadline, and call_soon when already due), so runs are unchanged.
+            now_s = loop.time()  # one read: the loop's time does not move within a callback
+            when = now_s + timeout_s
+            timer = (loop.call_at(when, _expire, fut, expired) if when > now_s
+                     else loop.call_soon(_expire, fut, expired))
         try:
             reply = await fut
         finally:
@@ -308,23 +304,21 @@ class Radio:
         return self._inbox.get()  # as ``receive``: a node program's ``async for`` waits on the inbox directly
 
     def _deliver(self, msg: Message) -> None:
-        fut = self._waiting.get(msg.reply_to) if msg.reply_to is not None else None
-        if fut is not None:
-            if not fut.done():
-                fut.set_result(msg)
-        else:
-            self._inbox.put_nowait(msg)
-
-
-def _reply_timer(loop: asyncio.AbstractEventLoop, timeout_s: float, fut: asyncio.Future, expired: list):
-    """A request's deadline as a timer on its reply future. This sits on every exchange, so not
-    asyncio.timeout, which cancels and uncancels the waiting task; but scheduled exactly as that
-    would be (the same deadline, and call_soon when already due), so runs are unchanged."""
-    now_s = loop.time()  # one read: the loop's time does not move within a callback
-    when = now_s + timeout_s
-    if when <= now_s:
-        return loop.call_soon(_expire, fut, expired)
-    return loop.call_at(when, _expire, fut, expired)
+        reply_to = msg.reply_to
+        if reply_to is not None:
+            fut = self._waiting.get(reply_to)
+            if fut is not None:
+                if not fut.done():
+                    fut.set_result(msg)
+                return
+        inbox = self._inbox  # its put_nowait, inlined: once per delivered request
+        inbox._items.append(msg)
+        getters = inbox._getters
+        while getters:
+            getter = getters.popleft()
+            if not getter.done():
+                getter.set_result(None)
+                break
 
 
 def _expire(fut: asyncio.Future, expired: list) -> None:
@@ -397,7 +391,7 @@ class InProcessMedium(Medium):
         if (ra is None or receiver is None or (ra.ground and receiver.ground and not self.ground_to_ground)
                 or not self.link.hears(ra.position(), receiver.position(), self._rng)):
             return None
-        msg = Message(next(self._ids), sender.id, to, kind, payload, clock.now(), reply_to)
+        msg = _new_message(next(self._ids), sender.id, to, kind, payload, clock.now(), reply_to)
         self.delivered += 1
         if self._on_contact is not None and self._contacts_wanted():
             self._on_contact("contact", {"t": msg.sent_at_s, "sender": sender.id, "receiver": to, "kind": kind,
