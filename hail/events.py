@@ -10,6 +10,7 @@ slow. Such a subscriber never slows the run: when it lags, the oldest items are 
 
 from __future__ import annotations
 
+import functools
 from typing import Callable, Iterable, NamedTuple
 
 from .streams import Subscription
@@ -60,10 +61,13 @@ class EventStream:
     def __init__(self):
         self._listeners: list[Listener] = []
         self._subs: set[EventSubscription] = set()
+        self.followed = False  # anyone listening or subscribed: kept up to date by every change of either
+        # listening(): is anyone following? Producers ask before building each record (several times a
+        # ferry leg), so it is a C-level read of ``followed``, not a Python method.
+        self.listening = functools.partial(getattr, self, "followed")
 
-    def listening(self) -> bool:
-        """Is anyone following? (Producers skip building records nobody would see.)"""
-        return bool(self._listeners or self._subs)
+    def _changed(self) -> None:
+        self.followed = bool(self._listeners or self._subs)
 
     def __call__(self, kind: str, record: dict) -> None:
         for listener in self._listeners:
@@ -79,7 +83,14 @@ class EventStream:
     def listen(self, callback: Listener) -> Callable[[], None]:
         """Call ``callback(kind, record)`` inline for every event; returns the function that stops it."""
         self._listeners.append(callback)
-        return lambda: self._listeners.remove(callback) if callback in self._listeners else None
+        self._changed()
+
+        def stop() -> None:
+            if callback in self._listeners:
+                self._listeners.remove(callback)
+                self._changed()
+
+        return stop
 
     def subscribe(self, kinds: Iterable[str] | None = None, maxlen: int = 1024,
                   coalesce_states: bool = False) -> EventSubscription:
@@ -89,10 +100,16 @@ class EventStream:
             raise ValueError(f"unknown event kinds {sorted(wanted - set(KINDS))} (expected some of {KINDS})")
         sub = EventSubscription(self, wanted, maxlen, coalesce_states)
         self._subs.add(sub)
+        self._changed()
         return sub
+
+    def _drop(self, sub: EventSubscription) -> None:
+        self._subs.discard(sub)
+        self._changed()
 
     def close(self) -> None:
         """End every subscription (what was queued is still delivered)."""
         for sub in tuple(self._subs):
             sub.close()
         self._listeners.clear()
+        self._changed()

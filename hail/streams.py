@@ -55,7 +55,7 @@ class Subscription(Generic[T]):
         return self._take() if self._items else None
 
     def close(self) -> None:
-        self._owner._subs.discard(self)
+        self._owner._drop(self)
         self._ended = True
         self._wake()
 
@@ -83,6 +83,9 @@ class Broadcast(Generic[T]):
         else:
             self._subs.add(sub)
         return sub
+
+    def _drop(self, sub: Subscription[T]) -> None:
+        self._subs.discard(sub)
 
     def publish(self, item: T) -> None:
         for sub in self._subs:
