@@ -4,7 +4,9 @@ every driver closed and the log flushed, whether the run finished, failed or
 was interrupted.
 
 The loop follows the drivers: virtual time when every vehicle's driver is
-virtual (sim, mock), the ordinary real-time loop otherwise.
+virtual (sim, mock), the ordinary real-time loop otherwise. An unpaced virtual-time
+run in the main thread runs on a loop kept from the last run and reset to time 0
+(``hail.vloop.run_reusing``): a sweep of many short runs builds one loop, not one a run.
 """
 
 from __future__ import annotations
@@ -25,7 +27,7 @@ from .recorder import Recorder
 from .runlog import RunLog, open_run_log
 from .swarm import Swarm
 from .vehicle import Vehicle
-from .vloop import VirtualTimeLoop
+from .vloop import VirtualTimeLoop, run_reusing
 
 STOP_TIMEOUT_S = 10.0  # bound on the final hold/land so a dead link cannot hang shutdown
 LAND_TIMEOUT_S = 120.0  # with on_stop: land, how long to wait for touchdown before closing the links
@@ -71,10 +73,12 @@ def run(config: Config | Run | str | Path, *, log_dir: str | Path | None = None,
     if isinstance(config, (str, Path)):
         config = load_config(config)
     virtual = uses_virtual_time(config.config if isinstance(config, Run) else config)
+    main = run_async(config, log_dir=log_dir, reporter=reporter, console=console, stop_on_signals=stop_on_signals)
+    if virtual and rate is None:  # a sweep's many short runs: one loop, reset between them
+        return run_reusing(main)
     factory = (lambda: VirtualTimeLoop(rate=rate)) if virtual else asyncio.new_event_loop
     with asyncio.Runner(loop_factory=factory) as runner:
-        return runner.run(run_async(config, log_dir=log_dir, reporter=reporter, console=console,
-                                    stop_on_signals=stop_on_signals))
+        return runner.run(main)
 
 
 class _StopSignals:

@@ -22,7 +22,9 @@ falls behind is re-anchored rather than let race to catch up.
 
 from __future__ import annotations
 
+import _signal
 import asyncio
+import atexit
 import contextvars
 import ctypes
 import functools
@@ -406,6 +408,28 @@ class VirtualTimeLoop(asyncio.SelectorEventLoop):
                 else:
                     outer._publish_now()
 
+    def reusable(self) -> bool:
+        """Nothing of the last run is left on this loop (what ``run_reusing`` checks before a reset):
+        a fresh loop would differ from it only in its clock and counters."""
+        return (not self._closed and not self.is_running() and not self._ready and not self._stopping
+                and all(entry[2]._cancelled for entry in self._scheduled)
+                and not self._asyncgens and self._default_executor is None and not self._signal_handlers
+                and len(self._selector.get_map()) == 1  # the self-pipe only
+                and self._exception_handler is None and self._task_factory is None and not self._debug
+                and self.pacer is None and not asyncio.all_tasks(self))
+
+    def reset(self) -> None:
+        """The clock back to 0 and the counters to their start (a ``reusable`` loop only)."""
+        for entry in self._scheduled:  # cancelled timers: they would never run
+            entry[2]._scheduled = False
+        self._scheduled = []
+        self._timer_cancelled_count = 0
+        self._timer_seq = itertools.count()
+        self._virtual_now_s = 0.0
+        self.__dict__.pop("_hail_epoch_s", None)  # the class's 0.0, as on a new loop
+        self._selector._zero_polls = self._selector._advances = 0
+        self._progress_wall_s = self._step_wall_s = time.monotonic()
+
     def _publish_now(self) -> None:
         """What ``hail.clock.now()`` reads in this loop's thread: the clock from the run's epoch."""
         running.now_s = self._virtual_now_s - self._hail_epoch_s
@@ -509,6 +533,110 @@ _watchdog = _Watchdog()
 def new_virtual_loop(deadlock_grace_s: float = 0.25, livelock_after_s: float | None = None,
                      rate: float | None = None) -> VirtualTimeLoop:
     return VirtualTimeLoop(deadlock_grace_s, livelock_after_s, rate)
+
+
+class _Spare:
+    """The main thread's virtual loop kept between runs (``run_reusing``), with the process that
+    made it: a forked child must not use, nor close, its parent's (the epoll set is shared)."""
+
+    loop: VirtualTimeLoop | None = None
+    pid = 0
+    inherited: list[VirtualTimeLoop] = []  # a parent's loops a forked child keeps, never closes
+
+
+_spare = _Spare()
+
+
+def _take_spare() -> VirtualTimeLoop:
+    loop, _spare.loop = _spare.loop, None
+    if loop is not None and _spare.pid != os.getpid():
+        _Spare.inherited.append(loop)
+        loop = None
+    return loop if loop is not None else VirtualTimeLoop()
+
+
+def _close_spare() -> None:
+    loop, _spare.loop = _spare.loop, None
+    if loop is not None and _spare.pid == os.getpid():
+        loop.close()
+
+
+atexit.register(_close_spare)
+
+
+def run_reusing(coro):
+    """``asyncio.Runner(loop_factory=VirtualTimeLoop).run(coro)``, step for step, on a loop reused
+    between the runs of the main thread: a loop whose run left nothing behind (no task, handle,
+    timer, reader, signal handler, async generator or executor) is reset to time 0 and kept for
+    the next, not closed and rebuilt (a self-pipe, a selector), and the two extra
+    ``run_until_complete`` of the runner's close have nothing to do. The reset loop is, to a run,
+    a new one: same clock from 0, empty heap, sequence numbers from 0, so a run's results depend
+    on its own seed only. Any other thread runs on a fresh loop each time."""
+    if not asyncio.iscoroutine(coro):
+        raise ValueError(f"a coroutine was expected, got {coro!r}")
+    if asyncio.events._get_running_loop() is not None:
+        coro.close()
+        raise RuntimeError("Runner.run() cannot be called from a running event loop")
+    if threading.current_thread() is not threading.main_thread():
+        with asyncio.Runner(loop_factory=VirtualTimeLoop) as runner:
+            return runner.run(coro)
+    loop = _take_spare()
+    try:
+        return _run_main(loop, coro)
+    finally:
+        if loop.reusable():
+            loop.reset()
+            _spare.loop, _spare.pid = loop, os.getpid()
+        else:
+            _shut_down(loop)
+
+
+class _SigintCancels:
+    """``asyncio.Runner``'s Ctrl-C handling: the first SIGINT cancels the main task (the run stops
+    cleanly, then ``KeyboardInterrupt``), a second raises at once. Handlers are read through
+    ``_signal``: ``signal.getsignal`` would look a partial up in an enum, and repr the task to fail."""
+
+    def __init__(self, loop: VirtualTimeLoop, task: asyncio.Task):
+        self.loop, self.task, self.count = loop, task, 0
+
+    def __call__(self, signum, frame):
+        self.count += 1
+        if self.count == 1 and not self.task.done():
+            self.task.cancel()
+            self.loop.call_soon_threadsafe(lambda: None)  # wake a loop blocked in a real wait
+            return
+        raise KeyboardInterrupt()
+
+
+def _run_main(loop: VirtualTimeLoop, coro):
+    """``Runner.run``: the main task in a copy of the caller's context, Ctrl-C cancelling it."""
+    task = loop.create_task(coro, context=contextvars.copy_context())
+    handler = None
+    if _signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+        handler = _SigintCancels(loop, task)
+        try:
+            _signal.signal(signal.SIGINT, handler)
+        except ValueError:  # an embedded interpreter without signals
+            handler = None
+    try:
+        return loop.run_until_complete(task)
+    except asyncio.CancelledError:
+        if handler is not None and handler.count > 0 and task.uncancel() == 0:
+            raise KeyboardInterrupt()
+        raise
+    finally:
+        if handler is not None and _signal.getsignal(signal.SIGINT) is handler:
+            _signal.signal(signal.SIGINT, signal.default_int_handler)
+
+
+def _shut_down(loop: VirtualTimeLoop) -> None:
+    """``Runner.close``: cancel what is left, finish the async generators and the executor, close."""
+    try:
+        asyncio.runners._cancel_all_tasks(loop)
+        loop.run_until_complete(loop.shutdown_asyncgens())
+        loop.run_until_complete(loop.shutdown_default_executor())
+    finally:
+        loop.close()
 
 
 def run_virtual(coro, *, deadlock_grace_s: float = 0.25, livelock_after_s: float | None = None):
