@@ -13,7 +13,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 
 from . import registry
 from .algorithm import Algorithm, AlgorithmContext
@@ -24,6 +23,7 @@ from .events import EventStream
 from .frames import Frame
 from .recorder import Recorder
 from .safety_monitor import SafetySettings
+from .seeding import generator
 from .swarm import Swarm
 from .types import Vec3
 from .vehicle import Vehicle
@@ -64,7 +64,7 @@ def build_run(config: Config | str | Path) -> Run:
     params_model = getattr(algo_cls, "Params", None)
     params = params_model.model_validate(cfg.algorithm.params) if params_model else dict(cfg.algorithm.params)
     algorithm = algo_cls(params)
-    rng = np.random.default_rng(cfg.run.seed)
+    rng = generator(cfg.run.seed)  # np.random.default_rng's stream; its state kept from the scenario's
     context = AlgorithmContext(swarm.agents, tuple(cfg.ground_nodes), frame, bounds, recorder, rng,
                                cfg.run.duration_s, params, medium_of(cfg, swarm, rng, events))
     return Run(cfg, frame, bounds, events, swarm, drivers, algorithm, context, recorder, params)

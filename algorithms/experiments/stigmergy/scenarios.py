@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from hail import geometry
+from hail.seeding import generator
 from hail_algorithms.stigmergy.analysis import edge_lengths
 
 from .profiles import profile as get_profile
@@ -59,7 +60,7 @@ def scenario_config(*, polygon, ferries: int, s_min: float, s_max: float, decay_
         raise ValueError(f"polygon {problem}")
     polygon = [(float(x), float(y)) for x, y in polygon]
     perimeter = sum(edge_lengths(polygon))
-    rng = np.random.default_rng(seed)
+    rng = generator(seed)  # np.random.default_rng(seed)'s stream
     contact = contact_range_m if contact_range_m is not None else perimeter * 1e-6
     arcs = start_arcs(polygon, ferries, rng, start, near_m if near_m is not None else 2 * contact)
     prof = get_profile(profile)
