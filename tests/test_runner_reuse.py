@@ -124,3 +124,27 @@ def test_a_run_inside_a_running_loop_is_refused():
             vloop.run_reusing(coro)
 
     asyncio.run(nested())
+
+
+def test_a_run_on_a_reused_loop_gives_what_it_gives_on_a_fresh_one():
+    import threading
+
+    from hail_algorithms.experiments.stigmergy import experiment
+
+    settings, _, _ = experiment.resolve(experiment.build_parser().parse_args(["--preset", "table1-n2"]))
+    settings["duration"] = 120.0
+
+    def summary(seed):
+        _, out, error = experiment.run_one(0, experiment.run_kwargs(settings, seed))
+        assert error is None, error
+        return out
+
+    first = summary(3)
+    assert vloop._spare.loop is not None
+    summary(4)  # another run on the same loop in between
+    again = summary(3)
+    fresh = {}
+    t = threading.Thread(target=lambda: fresh.setdefault("s", summary(3)))  # a new loop of its own
+    t.start()
+    t.join()
+    assert first == again == fresh["s"]
