@@ -214,15 +214,20 @@ class Geofence:
                     t = num / denom
                     if 1e-12 < t < t_xy and -1e-12 <= (wx * vy - wy * vx) / denom <= 1 + 1e-12:
                         t_xy = t
-            probe_s = t_xy / 2 if math.isfinite(t_xy) else 1.0
-            if not self._xy_inside(x + vx * probe_s, y + vy * probe_s):
-                return 0.0
-            t_exit = min(t_exit, t_xy)
+            probe_s = t_xy / 2 if t_xy != math.inf else 1.0  # (t_xy is inf or a finite t > 1e-12)
+            qx, qy = x + vx * probe_s, y + vy * probe_s
+            for x1, y1, dx, dy, margin in self._deep_edges:  # _xy_inside(qx, qy), inline
+                if not dx * (qy - y1) - dy * (qx - x1) >= margin:
+                    if not _point_in_polygon(self.polygon, (qx, qy)):
+                        return 0.0
+                    break
+            if t_xy < t_exit:  # min(t_exit, t_xy): t_exit unless t_xy is smaller
+                t_exit = t_xy
         else:
             for x1, y1, ex, ey, sign, neg_tol in edges:
                 if sign * ((x1 - x) * ey - (y1 - y) * ex) < neg_tol:
                     return 0.0
-        return max(0.0, t_exit)
+        return t_exit if t_exit > 0.0 else 0.0  # max(0.0, t_exit): 0.0 also for -0.0 and NaN
 
     def _exit_time_inside_s(self, p, v) -> float:
         """``exit_time_s`` for a ``p`` known to be inside (``contains(p)``)."""

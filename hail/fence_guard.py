@@ -19,6 +19,9 @@ from .model.kinematics import Segment, plan_velocity
 from .types import Vec3
 from .vloop import running_loop
 
+_hypot = math.hypot
+_INF = math.inf
+
 _STILL = Vec3()
 
 LEAD_S = 0.2  # hold this long before the last safe instant (timer and telemetry latency)
@@ -144,7 +147,7 @@ class FenceGuard:
         fence = v.bounds.geofence
         if fence is None:
             return
-        speed_m_s = velocity.norm()
+        speed_m_s = _hypot(*velocity)  # velocity.norm()
         if speed_m_s == 0:
             return
         # Dead-reckon from the last sample: periodic telemetry can be up to a period old. (The sample's
@@ -156,11 +159,18 @@ class FenceGuard:
         else:
             position, vel, age_s = tel.position, tel.velocity, clock.now() - tel.time_s
         here = position + vel.scale(age_s) if age_s > 0 else position
-        accel = accel_m_s2(v.driver, max(vel.norm(), speed_m_s))
-        safe_s = last_safe_hold_s(fence, here, vel, velocity, accel)
-        if math.isfinite(safe_s):
+        vel_m_s = _hypot(*vel)  # vel.norm()
+        accel = accel_m_s2(v.driver, speed_m_s if speed_m_s > vel_m_s else vel_m_s)  # max(vel_m_s, speed_m_s)
+        if accel is None and type(fence) is Geofence and (edges := fence._exit_edges) is not None:
+            # last_safe_hold_s of an instant change in a convex Geofence: _instant_hold_s (whose zero-speed
+            # case was returned above) is 0.0 + exit_time_s, which is _convex_exit_time_s for these edges
+            safe_s = 0.0 + fence._convex_exit_time_s(edges, here, velocity)
+        else:
+            safe_s = last_safe_hold_s(fence, here, vel, velocity, accel)
+        if -_INF < safe_s < _INF:  # math.isfinite(safe_s)
             loop = running_loop()  # call_later(delay) is call_at(time() + delay): one call less
-            self._timer = loop.call_at(loop.time() + max(0.0, safe_s - LEAD_S), self._fire)
+            delay_s = safe_s - LEAD_S
+            self._timer = loop.call_at(loop.time() + (delay_s if delay_s > 0.0 else 0.0), self._fire)
 
     def cancel(self) -> None:
         if self._timer is not None:
