@@ -15,7 +15,8 @@ import pytest
 
 from hail.model import Flight
 from hail.model.kinematics import _STILL as PLANNED_STILL
-from hail.model.kinematics import INF, Motion, Segment, _along_line, plan_goto, plan_velocity, until_ground
+from hail.model.kinematics import (INF, Motion, Segment, _along_line, plan_goto, plan_steady, plan_velocity,
+                                  until_ground)
 from hail.types import Vec3
 
 STILL = Vec3()
@@ -133,6 +134,27 @@ def test_a_velocity_without_an_acceleration_limit_ignores_the_current_velocity()
         expected = Motion((Segment(t0_s, p0, v1, STILL),))
         assert bits(plan_velocity(t0_s, p0, v0, v1)) == bits(expected)
         assert bits(plan_velocity(t0_s, list(p0), tuple(v0), list(v1))) == bits(expected)
+
+
+def test_a_steady_plan_is_the_instant_velocity_plan_with_its_start_evaluated():
+    rng = random.Random(11)
+    odd = [Vec3(math.inf, 0.0, -0.0), Vec3(math.nan, 1.0, 2.0), Vec3(-0.0, -0.0, -0.0), PLANNED_STILL, STILL]
+    for k in range(400):
+        p0 = random_vec(rng) if k % 7 else rng.choice(odd)
+        v1 = random_vec(rng, 5.0) if k % 5 else rng.choice(odd)
+        t0_s = rng.choice([0.0, -0.0, rng.uniform(0.0, 100.0), 1e200, math.inf, -math.inf, math.nan])
+        got = plan_steady(t0_s, p0, v1)
+        want = plan_velocity(t0_s, p0, STILL, v1)
+        assert bits(got) == bits(want)
+        assert got.segments[0].v0 is v1  # the velocity itself, as plan_velocity keeps it
+        seeded_p, seeded_v = got._at_p, got._at_v
+        assert got._at_s is t0_s
+        p, v = want._evaluate(t0_s, True)  # the general evaluation at the start
+        assert bits((seeded_p, seeded_v)) == bits((p, v))
+        assert (seeded_v is PLANNED_STILL) == (v is PLANNED_STILL)
+        assert bits(got.state_at(t0_s)) == bits((p, v))
+        t_s = t0_s + rng.uniform(0.0, 3.0)  # and later on, evaluated anew
+        assert bits(got.state_at(t_s)) == bits(want.state_at(t_s))
 
 
 def flights(rng: random.Random):

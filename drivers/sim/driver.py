@@ -157,7 +157,9 @@ class SimDriver(Driver):
         motion = f.motion
         self._mode, self._target = mode, target
         world = self.world
-        world.set_motion(self._id, motion)
+        world._motions[self._id] = motion  # world.set_motion, inline
+        if world._listeners:
+            world._notify(self._id, motion)
         world.events += 1
         if f.touchdown_s is not None:  # the plan ends on the ground
             on_end, t_end = self._touched_down, f.touchdown_s
@@ -242,12 +244,14 @@ class SimDriver(Driver):
 
     async def set_velocity(self, velocity: Vec3) -> None:
         t = self._check("set_velocity")
+        accel = self.opts.max_accel_m_s2
         try:
-            motion = self._flight.velocity(t, velocity if type(velocity) is Vec3 else Vec3(*velocity),
-                                           self.opts.max_accel_m_s2)
+            motion = self._flight.velocity(t, velocity if type(velocity) is Vec3 else Vec3(*velocity), accel)
         except ValueError as exc:
             raise self._refused("set_velocity", exc) from exc
-        self._adopt(t, "VELOCITY", on_end=self._settled if motion.end_time_s > t else None)
+        # Without an acceleration limit the plan is steady from t (end_time_s is t), or it meets the
+        # ground, whose touchdown _adopt schedules instead: no ramp to settle either way.
+        self._adopt(t, "VELOCITY", on_end=None if accel is None or not motion.end_time_s > t else self._settled)
 
     async def hold(self) -> None:
         t = self._check("hold")

@@ -23,7 +23,8 @@ from __future__ import annotations
 
 from hail.types import Vec3
 
-from .kinematics import INF, Motion, Segment, plan_goto, plan_hold, plan_velocity, plan_vertical, until_ground
+from .kinematics import (INF, Motion, Segment, plan_goto, plan_hold, plan_steady, plan_velocity, plan_vertical,
+                         until_ground)
 
 _STILL = Vec3()
 
@@ -164,7 +165,7 @@ class Flight:
         if max_accel_m_s2 is None:  # the velocity jumps: the current one is not needed
             velocity = velocity if type(velocity) is Vec3 else Vec3(*velocity)
             p = self.motion.position_at(t_s)
-            motion = plan_velocity(t_s, p, _STILL, velocity)
+            motion = plan_steady(t_s, p, velocity)  # plan_velocity(t_s, p, _STILL, velocity), its start evaluated
             if velocity.z >= 0.0 and p.z - self.ground_z > 0.0:
                 # until_ground's search, done: one level or climbing segment from above the ground
                 # never meets it (the usual velocity command, flown in a layer)

@@ -274,6 +274,25 @@ def plan_velocity(t0_s: float, p0: Vec3, v0: Vec3, velocity: Vec3, max_accel_m_s
     return Motion((ramp, Segment(t1_s, ramp.position_at(t1_s), velocity, _STILL)))
 
 
+def plan_steady(t0_s: float, p0: Vec3, velocity: Vec3) -> Motion:
+    """``plan_velocity(t0_s, p0, v0, velocity)`` without an acceleration limit, for a ``Vec3`` ``p0`` and
+    ``velocity``: one open segment from ``p0`` at ``velocity``, with its state at ``t0_s`` evaluated
+    already (a driver reports it at once), in ``Motion._evaluate``'s arithmetic for that instant."""
+    motion = Motion((_tuple_new(Segment, (t0_s, p0, velocity, _STILL, INF)),))
+    if not -INF < t0_s < INF:  # dt is not 0.0 below: the general evaluation
+        motion._evaluate(t0_s, True)
+        return motion
+    # _evaluate at t0_s: the segment found is this one, dt = t0_s - t0_s = 0.0, h = 0.5 * 0.0 * 0.0 = 0.0
+    # and the acceleration is _STILL's 0.0, so each coordinate is p + v * 0.0 + 0.0 * 0.0 and each
+    # velocity component v + 0.0 * 0.0 (a -0.0 becomes 0.0, as there), unless it is _STILL itself
+    (px, py, pz), (vx, vy, vz) = p0, velocity
+    dt = h = a = 0.0
+    motion._at_s = t0_s
+    motion._at_p = _tuple_new(Vec3, (px + vx * dt + a * h, py + vy * dt + a * h, pz + vz * dt + a * h))
+    motion._at_v = _STILL if velocity is _STILL else _tuple_new(Vec3, (vx + a * dt, vy + a * dt, vz + a * dt))
+    return motion
+
+
 def plan_hold(t0_s: float, p0: Vec3, v0: Vec3, max_accel_m_s2: float | None = None) -> Motion:
     """Brake to a stop at ``max_accel_m_s2`` (instantly if None), then stay still."""
     return plan_velocity(t0_s, p0, v0, _STILL, max_accel_m_s2)
