@@ -345,7 +345,7 @@ class Bounds:
 
     def check_velocity(self, v: Vec3) -> Vec3:
         lim = self.limits
-        speed = v.norm()
+        speed = math.hypot(*v)  # v.norm(), without its frame (a command checks this once)
         if speed > lim.max_speed_m_s or abs(v[2]) > lim.max_vertical_speed_m_s:
             if not lim.clip:
                 detail = (f"vertical speed {abs(v[2]):g} m/s above limit {lim.max_vertical_speed_m_s:g} m/s"

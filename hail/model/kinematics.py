@@ -16,6 +16,7 @@ from hail.types import Vec3
 
 INF = math.inf
 _STILL = Vec3()
+_object_new = object.__new__
 _tuple_new = tuple.__new__  # _tuple_new(Vec3, (x, y, z)) is Vec3(x, y, z) without NamedTuple's Python-level __new__
 
 
@@ -278,7 +279,8 @@ def plan_steady(t0_s: float, p0: Vec3, velocity: Vec3) -> Motion:
     """``plan_velocity(t0_s, p0, v0, velocity)`` without an acceleration limit, for a ``Vec3`` ``p0`` and
     ``velocity``: one open segment from ``p0`` at ``velocity``, with its state at ``t0_s`` evaluated
     already (a driver reports it at once), in ``Motion._evaluate``'s arithmetic for that instant."""
-    motion = Motion((_tuple_new(Segment, (t0_s, p0, velocity, _STILL, INF)),))
+    motion = _object_new(Motion)  # Motion((segment,)) without __init__'s frame (one segment: not empty)
+    motion._segments = (_tuple_new(Segment, (t0_s, p0, velocity, _STILL, INF)),)
     if not -INF < t0_s < INF:  # dt is not 0.0 below: the general evaluation
         motion._evaluate(t0_s, True)
         return motion
