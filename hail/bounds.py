@@ -40,6 +40,8 @@ def _pieces_inside(a, b, poly) -> bool:
                for s0, s1 in zip(ts, ts[1:]))
 
 
+_UNROLL_EDGES = 64  # a convex fence of at most this many edges gets its exit time as generated code
+
 # A point this far inside every edge of a convex fence (relative to the fence's largest coordinate)
 # is inside by the ray casting too: far beyond the rounding of either test.
 _DEEP = 1e-8
@@ -168,6 +170,9 @@ class Geofence:
 
     def exit_time_s(self, p, v) -> float:
         """How long a vehicle at ``p`` moving at constant ``v`` stays inside (inf if forever, 0 if outside)."""
+        fn = self._exit_time_fn
+        if fn is not None:
+            return fn(p, v)
         edges = self._exit_edges
         if edges is not None:
             return self._convex_exit_time_s(edges, p, v)
@@ -184,6 +189,70 @@ class Geofence:
             return None
         sign = 1.0 if geometry.signed_area(self.polygon) >= 0 else -1.0  # as _convex_edges orients
         return tuple((x1, y1, ex, ey, sign, -c[4]) for (x1, y1, ex, ey), c in zip(self._edge_vectors, convex))
+
+    @functools.cached_property
+    def _exit_time_fn(self):
+        """``exit_time_s`` of a convex fence as a function ``(p, v)`` generated for this fence:
+        ``_convex_exit_time_s`` over ``_exit_edges`` and ``_deep_edges`` unrolled, each edge's numbers
+        written in as constants. The same expressions in the same order (a float's ``repr`` reads back
+        as that float), without the loops' unpacking. None for a concave fence, or one of more than
+        ``_UNROLL_EDGES`` edges (the loop then)."""
+        edges, deep = self._exit_edges, self._deep_edges
+        if edges is None or len(edges) > _UNROLL_EDGES:
+            return None
+        scope = {"inf": math.inf, "nan": math.nan, "point_in_polygon": _point_in_polygon,
+                 "polygon": self.polygon, "lo_m": self.altitude_min_m, "hi_m": self.altitude_max_m}
+
+        def c(value: float) -> str:  # a constant: the float's repr reads back as that very float
+            text = repr(float(value))
+            if not math.isfinite(value):  # inf, -inf, nan: no literal; through the scope
+                name = f"k{len(scope)}"
+                scope[name] = value
+                return name
+            return f"({text})"
+
+        def crossing(x1, y1, ex, ey, sign, neg_tol) -> str:
+            return (f"        wx, wy = {c(x1)} - x, {c(y1)} - y\n"
+                    f"        num = wx * {c(ey)} - wy * {c(ex)}\n"
+                    f"        if {c(sign)} * num < {c(neg_tol)}:\n"
+                    f"            return 0.0\n"
+                    f"        denom = vx * {c(ey)} - vy * {c(ex)}\n"
+                    f"        if denom:\n"
+                    f"            t = num / denom\n"
+                    f"            if 1e-12 < t < t_xy and -1e-12 <= (wx * vy - wy * vx) / denom <= 1 + 1e-12:\n"
+                    f"                t_xy = t\n")
+
+        def inside(x1, y1, ex, ey, sign, neg_tol) -> str:
+            return (f"        if {c(sign)} * (({c(x1)} - x) * {c(ey)} - ({c(y1)} - y) * {c(ex)}) < {c(neg_tol)}:\n"
+                    f"            return 0.0\n")
+
+        deep_test = " and ".join(f"{c(dx)} * (qy - {c(y1)}) - {c(dy)} * (qx - {c(x1)}) >= {c(m)}"
+                                 for x1, y1, dx, dy, m in deep)
+        src = ("def exit_time_s(p, v):\n"
+               "    x, y, z = p[0], p[1], p[2]\n"
+               "    if not lo_m <= z <= hi_m:\n"
+               "        return 0.0\n"
+               "    vx, vy, vz = v[0], v[1], v[2]\n"
+               "    t_exit = inf\n"
+               "    if vz > 0:\n"
+               "        t_exit = (hi_m - z) / vz\n"
+               "    elif vz < 0:\n"
+               "        t_exit = (lo_m - z) / vz\n"
+               "    t_xy = inf\n"
+               "    if vx or vy:\n"
+               + "".join(crossing(*e) for e in edges) +
+               "        probe_s = t_xy / 2 if t_xy != inf else 1.0\n"
+               "        qx, qy = x + vx * probe_s, y + vy * probe_s\n"
+               f"        if not ({deep_test}):\n"
+               "            if not point_in_polygon(polygon, (qx, qy)):\n"
+               "                return 0.0\n"
+               "        if t_xy < t_exit:\n"
+               "            t_exit = t_xy\n"
+               "    else:\n"
+               + "".join(inside(*e) for e in edges) +
+               "    return t_exit if t_exit > 0.0 else 0.0\n")
+        exec(src, scope)
+        return scope["exit_time_s"]
 
     def _convex_exit_time_s(self, edges, p, v) -> float:
         """``contains(p)`` and ``_exit_time_inside_s`` in one pass over a convex fence's edges.

@@ -161,10 +161,10 @@ class FenceGuard:
         here = position + vel.scale(age_s) if age_s > 0 else position
         vel_m_s = _hypot(*vel)  # vel.norm()
         accel = accel_m_s2(v.driver, speed_m_s if speed_m_s > vel_m_s else vel_m_s)  # max(vel_m_s, speed_m_s)
-        if accel is None and type(fence) is Geofence and (edges := fence._exit_edges) is not None:
+        if accel is None and type(fence) is Geofence and (exit_time_s := fence._exit_time_fn) is not None:
             # last_safe_hold_s of an instant change in a convex Geofence: _instant_hold_s (whose zero-speed
-            # case was returned above) is 0.0 + exit_time_s, which is _convex_exit_time_s for these edges
-            safe_s = 0.0 + fence._convex_exit_time_s(edges, here, velocity)
+            # case was returned above) is 0.0 + exit_time_s, which is this fence's generated function
+            safe_s = 0.0 + exit_time_s(here, velocity)
         else:
             safe_s = last_safe_hold_s(fence, here, vel, velocity, accel)
         if -_INF < safe_s < _INF:  # math.isfinite(safe_s)

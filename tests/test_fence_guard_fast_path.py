@@ -184,3 +184,31 @@ def test_a_hold_deadline_that_is_zero_arms_a_timer_for_now():
     when, later, now = hail.run_virtual(main())
     assert when == now
     assert later == now + (10.0 - LEAD_S)
+
+
+def _bits(x):
+    return x.hex() if isinstance(x, float) else x
+
+
+def test_a_convex_fences_generated_exit_time_is_its_loop_and_its_general_path_bit_for_bit():
+    rng = random.Random(1223)
+    odd = [math.inf, -math.inf, math.nan, -0.0, 0.0, 1e300, -1e300, 5e-324]
+    compared = generated = 0
+    for fence in _fences(rng, 300):
+        fn = fence._exit_time_fn
+        assert (fn is None) == (not fence.convex)
+        for _ in range(20):
+            p, edge = _position(rng, fence)
+            v = _velocity(rng, fence, p, edge)
+            if rng.random() < 0.1:  # non-finite and extreme components
+                p = Vec3(*(rng.choice(odd) if rng.random() < 0.3 else c for c in p))
+                v = Vec3(*(rng.choice(odd) if rng.random() < 0.3 else c for c in v))
+            want = _bits(_general_exit_time_s(fence, p, v)) if all(map(math.isfinite, p)) else None
+            if fn is not None:
+                got = _bits(fn(p, v))
+                assert got == _bits(fence._convex_exit_time_s(fence._exit_edges, p, v)), (fence, p, v)
+                assert want is None or got == want, (fence, p, v)
+                assert _bits(fence.exit_time_s(p, v)) == got
+                generated += 1
+            compared += 1
+    assert generated > compared // 2
