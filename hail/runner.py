@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from . import clock, registry
+from . import clock, collector, registry
 from .assembly import Run, build_run
 from .config import Config, load_config
 from .errors import ConfigError, HailError
@@ -148,7 +148,9 @@ async def run_async(config: Config | Run, *, log_dir: str | Path | None = None, 
     algo_task: asyncio.Task | None = None
     side_tasks: list[asyncio.Task] = []
     cancelled_from_outside = False
+    restore_collector = None
     try:
+        restore_collector = collector.tune_for_run()
         await swarm.connect(cfg.run.connect_timeout_s)
         for v in swarm:  # bounds on telemetry from the first sample of the run (the launch included)
             if v.safety_monitor is not None:
@@ -211,6 +213,8 @@ async def run_async(config: Config | Run, *, log_dir: str | Path | None = None, 
             await swarm.close()
             await the_run.drivers.close_shared()
         finally:
+            if restore_collector is not None:
+                restore_collector()
             stops.remove()
             the_run.events.close()
             result.algorithm = _safe_summary(algorithm)
