@@ -12,6 +12,7 @@ from typing import Callable
 import numpy as np
 
 from hail.errors import DriverError
+from hail.seeding import generator
 from hail.types import Vec3
 
 from hail.model import Motion
@@ -22,7 +23,7 @@ MotionListener = Callable[[str, "Motion | None"], None]
 
 class SimWorld:
     def __init__(self, seed: int = 0):
-        self.rng: np.random.Generator = np.random.default_rng(seed)
+        self.rng: np.random.Generator = generator(seed)  # np.random.default_rng(seed)'s stream, cheaper
         self.events = 0  # vehicle events processed: motion plans and telemetry samples emitted
         self._motions: dict[str, Motion] = {}
         self._listeners: list[MotionListener] = []
