@@ -30,6 +30,7 @@ def _to_float(value: Real) -> float:
 
 _PLAIN = (float,)  # exact type; ints (possibly huge) and the rest take the full path below
 _isfinite = math.isfinite
+_tuple_new = tuple.__new__
 
 
 def _invalid(detail: str, command: str) -> CommandRejected:
@@ -61,7 +62,7 @@ def as_vec3(value, name: str, command: str, limit: float = MAX_COORD_M, unit: st
         if (type(x) in _PLAIN and type(y) in _PLAIN and type(z) in _PLAIN
                 and -limit <= x <= limit and -limit <= y <= limit and -limit <= z <= limit
                 and _isfinite(x) and _isfinite(y) and _isfinite(z)):
-            return Vec3(x, y, z)
+            return _tuple_new(Vec3, (x, y, z))  # Vec3(x, y, z), without its Python-level __new__
     if not _is_vector_like(value):
         raise _invalid(f"{name} must be a 3-vector (tuple, list or array), not {type(value).__name__}", command)
     n = len(value)

@@ -117,8 +117,9 @@ class Orders:
     def set_velocity(self, velocity) -> Order:
         bound = self._speed_bound()
         vel = as_vec3(velocity, "velocity", "set_velocity", limit=bound, unit="m/s")
-        if vel.norm() > bound:
-            raise CommandRejected(Reason.INVALID, f"velocity speed {vel.norm():g} m/s is beyond the bound of "
+        speed_m_s = math.hypot(*vel)
+        if speed_m_s > bound:
+            raise CommandRejected(Reason.INVALID, f"velocity speed {speed_m_s:g} m/s is beyond the bound of "
                                   f"{bound:g} m/s", "set_velocity")
         self._capable("set_velocity", "velocity")
         vel = self._v.bounds.check_velocity(vel)

@@ -20,14 +20,15 @@ class Vec3(NamedTuple):
     y: float = 0.0  # north
     z: float = 0.0  # up
 
+    # _tuple_new(Vec3, (x, y, z)) is Vec3(x, y, z) without the named tuple's Python-level __new__
     def __add__(self, o):  # type: ignore[override]
-        return Vec3(self.x + o[0], self.y + o[1], self.z + o[2])
+        return _tuple_new(Vec3, (self.x + o[0], self.y + o[1], self.z + o[2]))
 
     def __sub__(self, o):
-        return Vec3(self.x - o[0], self.y - o[1], self.z - o[2])
+        return _tuple_new(Vec3, (self.x - o[0], self.y - o[1], self.z - o[2]))
 
     def scale(self, k: float) -> "Vec3":
-        return Vec3(self.x * k, self.y * k, self.z * k)
+        return _tuple_new(Vec3, (self.x * k, self.y * k, self.z * k))
 
     def norm(self) -> float:
         return math.hypot(self.x, self.y, self.z)  # no overflow of the squares
@@ -42,6 +43,7 @@ class Vec3(NamedTuple):
         return all(math.isfinite(c) for c in self)
 
 
+_tuple_new = tuple.__new__
 ZERO = Vec3()
 
 
