@@ -311,14 +311,7 @@ class Radio:
                 if not fut.done():
                     fut.set_result(msg)
                 return
-        inbox = self._inbox  # its put_nowait, inlined: once per delivered request
-        inbox._items.append(msg)
-        getters = inbox._getters
-        while getters:
-            getter = getters.popleft()
-            if not getter.done():
-                getter.set_result(None)
-                break
+        self._inbox.put_nowait(msg)
 
 
 def _expire(fut: asyncio.Future, expired: list) -> None:

@@ -453,8 +453,8 @@ async def test_receive_and_async_for_wait_on_the_inbox():
 
 
 async def test_a_delivered_message_wakes_readers_as_the_inbox_does():
-    """``Radio._deliver`` puts a request in the inbox with ``_Mailbox.put_nowait``'s steps inlined: the
-    same first live reader woken, a cancelled one skipped, the rest left waiting, the same order."""
+    """``Radio._deliver`` puts a request in the inbox as ``_Mailbox.put_nowait`` does: the same first
+    live reader woken, a cancelled one skipped, the rest left waiting, the same order."""
     from hail.comms import _Mailbox
 
     async def scenario(put) -> list:
