@@ -335,7 +335,7 @@ def _worker_start() -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler, inherited through fork
     # What the worker started with (modules, plugins: it all lives as long as the worker) is left out
     # of every garbage collection: each full collection would walk it again, run after run, and
-    # touching it would copy the pages shared with the parent. (A run then freezes nothing of its own.)
+    # touching it would copy the pages the worker has from its parent. (A run then freezes nothing of its own.)
     gc.freeze()
 
 
