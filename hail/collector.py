@@ -18,8 +18,9 @@ RUN_YOUNG_THRESHOLD = 20_000  # allocations between young collections during a r
 
 def tune_for_run() -> Callable[[], None]:
     """Set the collector up for a run; returns the function that restores it. Never lowers a
-    threshold the process set higher, and freezes nothing when the process froze objects itself
-    (a sweep's worker does): those stay as the process left them."""
+    threshold the process set higher, and freezes nothing when the process froze objects itself:
+    those stay as the process left them. (Telling costs a walk over what the process froze, so a
+    process that freezes pays it once a run; one that does not, nothing.)"""
     thresholds = gc.get_threshold()
     froze = gc.get_freeze_count() == 0
     if froze:

@@ -11,7 +11,6 @@ so that no option value makes it run out of memory or run for ever.
 from __future__ import annotations
 
 import argparse
-import gc
 import math
 import os
 import signal
@@ -302,7 +301,7 @@ def sweep(settings: dict, workers: int, progress: Progress | None = None, *, kwa
     executors.check_executor(executor)
     _load_plugins(jobs[0][1], build)  # once, here: forked workers start with them, none imports them per run
     results = (executors.dask_results(jobs, executor, build) if remote
-               else executors.local_results(jobs, workers, build, _worker_start))
+               else executors.local_results(jobs, workers, build, _worker_ignores_ctrl_c))
     old_term = _raise_on_sigterm()
     try:
         for chunk in results:
@@ -329,14 +328,10 @@ def _load_plugins(kwargs: dict, build=None) -> None:
     hail.parse_config((build or scenario_config)(**kwargs))
 
 
-def _worker_start() -> None:
+def _worker_ignores_ctrl_c() -> None:
     # Ctrl-C is the parent's to handle: it stops the workers (a worker busy in a run would not see it soon)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler, inherited through fork
-    # What the worker started with (modules, plugins: it all lives as long as the worker) is left out
-    # of every garbage collection: each full collection would walk it again, run after run, and
-    # touching it would copy the pages the worker has from its parent. (A run then freezes nothing of its own.)
-    gc.freeze()
 
 
 def _raise_on_sigterm():
