@@ -1,5 +1,6 @@
-"""The collector's settings during a run: tuned while it flies, given back as they were after it,
-whether the run ends well or fails, and a process's own settings respected."""
+"""The collector's setting during a run: tuned while it flies, given back as it was after it,
+whether the run ends well or fails, and a process's own setting respected; a sweep's many runs
+leave no garbage piling up."""
 
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ class _Sees(Algorithm):
     seen: list = []
 
     async def run(self, ctx) -> None:
-        _Sees.seen.append((gc.get_threshold()[0], gc.get_freeze_count() > 0))
+        _Sees.seen.append(gc.get_threshold()[0])
         if self.params.get("fail"):
             raise RuntimeError("algorithm bug")
 
@@ -33,7 +34,6 @@ def sees():
     before = gc.get_threshold()
     yield _Sees.seen
     gc.set_threshold(*before)
-    gc.unfreeze()
 
 
 def _config(fail: bool = False) -> hail.Config:
@@ -48,21 +48,17 @@ def _config(fail: bool = False) -> hail.Config:
 @pytest.mark.parametrize("fail", [False, True])
 def test_a_run_tunes_the_collector_and_gives_it_back(sees, fail):
     gc.set_threshold(700, 10, 10)
-    assert gc.get_freeze_count() == 0
     result = hail.run(_config(fail), stop_on_signals=False)
     assert result.stopped_by == ("error" if fail else "algorithm")
-    assert sees == [(RUN_YOUNG_THRESHOLD, True)]
+    assert sees == [RUN_YOUNG_THRESHOLD]
     assert gc.get_threshold() == (700, 10, 10)
-    assert gc.get_freeze_count() == 0
 
 
 def test_a_process_s_own_settings_stay_as_it_set_them(sees):
     gc.set_threshold(RUN_YOUNG_THRESHOLD * 2, 5, 5)
-    gc.freeze()
     hail.run(_config(), stop_on_signals=False)
-    assert sees == [(RUN_YOUNG_THRESHOLD * 2, True)]  # neither lowered
+    assert sees == [RUN_YOUNG_THRESHOLD * 2]  # not lowered
     assert gc.get_threshold() == (RUN_YOUNG_THRESHOLD * 2, 5, 5)
-    assert gc.get_freeze_count() > 0  # nor unfrozen (what refcounting freed has left it)
 
 
 def test_restore_gives_back_exactly_what_was_there():
@@ -70,9 +66,24 @@ def test_restore_gives_back_exactly_what_was_there():
     try:
         gc.set_threshold(900, 7, 3)
         restore = tune_for_run()
-        assert gc.get_threshold() == (RUN_YOUNG_THRESHOLD, 7, 3) and gc.get_freeze_count() > 0
+        assert gc.get_threshold() == (RUN_YOUNG_THRESHOLD, 7, 3)
         restore()
-        assert gc.get_threshold() == (900, 7, 3) and gc.get_freeze_count() == 0
+        assert gc.get_threshold() == (900, 7, 3)
     finally:
         gc.set_threshold(*before)
-        gc.unfreeze()
+
+
+
+def test_many_runs_in_one_process_leave_no_garbage_piling_up():
+    """The cycles each ferry run leaves are still collected: the objects alive after 60 Table I runs
+    in one process are about those after 20 (each run leaves some 300 behind if they are not)."""
+    from hail_algorithms.experiments.stigmergy import experiment
+
+    settings, _, _ = experiment.resolve(experiment.build_parser().parse_args(["--preset", "table1-n1"]))
+    counts = []
+    for seed in range(60):
+        _, _, error = experiment.run_one(0, experiment.run_kwargs(settings, seed))
+        assert error is None, error
+        if seed in (19, 59):
+            counts.append(len(gc.get_objects()))
+    assert counts[1] < counts[0] + 3000, counts
