@@ -87,3 +87,13 @@ def test_many_runs_in_one_process_leave_no_garbage_piling_up():
         if seed in (19, 59):
             counts.append(len(gc.get_objects()))
     assert counts[1] < counts[0] + 3000, counts
+
+
+def test_a_sweep_worker_leaves_what_it_started_with_out_of_the_collector():
+    from concurrent.futures import ProcessPoolExecutor
+
+    from hail_algorithms.experiments.stigmergy import experiment
+
+    with ProcessPoolExecutor(1, initializer=experiment._worker_start) as pool:
+        assert pool.submit(gc.get_freeze_count).result(timeout=60) > 1000
+    assert gc.get_freeze_count() == 0  # and the sweep's own process freezes nothing

@@ -11,6 +11,7 @@ so that no option value makes it run out of memory or run for ever.
 from __future__ import annotations
 
 import argparse
+import gc
 import math
 import os
 import signal
@@ -301,7 +302,7 @@ def sweep(settings: dict, workers: int, progress: Progress | None = None, *, kwa
     executors.check_executor(executor)
     _load_plugins(jobs[0][1], build)  # once, here: forked workers start with them, none imports them per run
     results = (executors.dask_results(jobs, executor, build) if remote
-               else executors.local_results(jobs, workers, build, _worker_ignores_ctrl_c))
+               else executors.local_results(jobs, workers, build, _worker_start))
     old_term = _raise_on_sigterm()
     try:
         for chunk in results:
@@ -328,10 +329,15 @@ def _load_plugins(kwargs: dict, build=None) -> None:
     hail.parse_config((build or scenario_config)(**kwargs))
 
 
-def _worker_ignores_ctrl_c() -> None:
+def _worker_start() -> None:
     # Ctrl-C is the parent's to handle: it stops the workers (a worker busy in a run would not see it soon)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # not the parent's handler, inherited through fork
+    # What the worker starts with (modules, plugins: all of it lives as long as the worker) is left out
+    # of the garbage collector's passes, which would walk it again in every full collection of every
+    # run. Only what exists now, for good: each run's own garbage is collected as ever. (Not in a
+    # sweep's own process: frozen again at each sweep, cycles from before would never be collected.)
+    gc.freeze()
 
 
 def _raise_on_sigterm():
