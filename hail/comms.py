@@ -30,7 +30,7 @@ import numpy as np
 from . import clock
 from .errors import ConfigError, LinkError
 from .types import Vec3, fast_constructor
-from .vloop import running_loop
+from .vloop import expire, running_loop
 
 PositionFn = Callable[[], Vec3]
 
@@ -281,8 +281,8 @@ class Radio:
             # as that would be (the same deadline, and call_soon when already due), so runs are unchanged.
             now_s = loop.time()  # one read: the loop's time does not move within a callback
             when = now_s + timeout_s
-            timer = (loop.call_at(when, _expire, fut, expired) if when > now_s
-                     else loop.call_soon(_expire, fut, expired))
+            timer = (loop.call_at(when, expire, fut, expired) if when > now_s
+                     else loop.call_soon(expire, fut, expired))
         try:
             reply = await fut
         finally:
@@ -312,12 +312,6 @@ class Radio:
                     fut.set_result(msg)
                 return
         self._inbox.put_nowait(msg)
-
-
-def _expire(fut: asyncio.Future, expired: list) -> None:
-    expired.append(True)
-    if not fut.done():
-        fut.set_result(None)
 
 
 class InProcessMedium(Medium):

@@ -34,7 +34,7 @@ from .safety_monitor import SafetyMonitor, SafetySettings
 from .slot import CommandSlot
 from .streams import Broadcast
 from .types import State, Telemetry, Vec3, fast_constructor
-from .vloop import running_loop
+from .vloop import expire, running_loop
 
 EventSink = Callable[[str, dict], None]
 CONNECT_GRACE_S = 1.0
@@ -51,12 +51,6 @@ def _no_events(kind: str, record: dict) -> None:
 
 
 _state_init = fast_constructor(State)
-
-
-def _expire(fut: asyncio.Future, expired: list) -> None:
-    expired.append(True)
-    if not fut.done():
-        fut.set_result(None)
 
 
 class Vehicle:
@@ -488,8 +482,8 @@ class Vehicle:
         if limit_s is not None:
             now_s = loop.time()
             when = now_s + limit_s
-            timer = (loop.call_soon(_expire, fut, expired) if when <= now_s
-                     else loop.call_at(when, _expire, fut, expired))
+            timer = (loop.call_soon(expire, fut, expired) if when <= now_s
+                     else loop.call_at(when, expire, fut, expired))
         try:
             if on_position:
                 if predicate(self.position):

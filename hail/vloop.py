@@ -67,6 +67,13 @@ class _Running(threading.local):
 running = _Running()
 
 
+def expire(fut: asyncio.Future, expired: list) -> None:
+    """A wait's deadline timer callback: mark ``expired`` and wake ``fut`` (with None) if still waiting."""
+    expired.append(True)
+    if not fut.done():
+        fut.set_result(None)
+
+
 def running_loop() -> asyncio.AbstractEventLoop:
     """``asyncio.get_running_loop()``, cheaply when a virtual loop runs in this thread (no getpid)."""
     return running.loop or asyncio.get_running_loop()
