@@ -135,21 +135,33 @@ def last_safe_hold_s(fence, p0: Vec3, v0: Vec3, v1: Vec3, accel: float | None) -
 
 
 class FenceGuard:
-    __slots__ = ("_v", "_timer")
+    """The hold deadline of the velocity command in flight, on one timer.
+
+    A 10 Hz velocity loop moves the deadline at every command. The timer is re-armed only when the
+    deadline comes earlier: one due later lets the armed timer fire and look again (it re-arms for
+    the deadline of that instant), so the hold still falls exactly at the latest command's deadline."""
+
+    __slots__ = ("_v", "_timer", "_due_s")
 
     def __init__(self, vehicle: Any):  # a hail.vehicle.Vehicle, which owns this
         self._v = vehicle
         self._timer: asyncio.TimerHandle | None = None
+        self._due_s: float | None = None  # the loop time of the hold (None: no velocity command to guard)
+
+    @property
+    def due_s(self) -> float | None:
+        """The loop time at which the guard holds the vehicle (None: disarmed)."""
+        return self._due_s
 
     def watch(self, velocity: Vec3) -> None:
         """Arm the guard for an accepted velocity command."""
         v = self._v
         fence = v.bounds.geofence
         if fence is None:
-            return
+            return self.cancel()
         speed_m_s = _hypot(*velocity)  # velocity.norm()
         if speed_m_s == 0:
-            return
+            return self.cancel()
         # Dead-reckon from the last sample: periodic telemetry can be up to a period old. (The sample's
         # own fields, as ``v.state`` would report them, without building a State per command.)
         tel = v._telemetry_now()
@@ -167,16 +179,36 @@ class FenceGuard:
             safe_s = 0.0 + exit_time_s(here, velocity)
         else:
             safe_s = last_safe_hold_s(fence, here, vel, velocity, accel)
-        if -_INF < safe_s < _INF:  # math.isfinite(safe_s)
-            loop = running_loop()  # call_later(delay) is call_at(time() + delay): one call less
-            delay_s = safe_s - LEAD_S
-            self._timer = loop.call_at(loop.time() + (delay_s if delay_s > 0.0 else 0.0), self._fire)
+        if not -_INF < safe_s < _INF:  # not math.isfinite(safe_s): never needed
+            return self.cancel()
+        loop = running_loop()  # call_later(delay) is call_at(time() + delay): one call less
+        delay_s = safe_s - LEAD_S
+        self._due_s = due_s = loop.time() + (delay_s if delay_s > 0.0 else 0.0)
+        timer = self._timer
+        if timer is not None:
+            if timer._when <= due_s:
+                return  # it fires first, and looks again
+            timer.cancel()
+        self._timer = loop.call_at(due_s, self._fire)
+
+    def disarm(self) -> None:
+        """No deadline until the next ``watch`` (a velocity command on its way): the timer, left armed
+        for that command to take over, finds nothing to do if it fires first. ``cancel`` if none comes."""
+        self._due_s = None
 
     def cancel(self) -> None:
+        self._due_s = None
         if self._timer is not None:
             self._timer.cancel()
             self._timer = None
 
     def _fire(self) -> None:
-        self._timer = None
+        timer, self._timer = self._timer, None
+        due_s = self._due_s
+        if due_s is None:
+            return
+        if timer._when < due_s:  # a later command moved the deadline along
+            self._timer = running_loop().call_at(due_s, self._fire)
+            return
+        self._due_s = None
         self._v.safety_hold("fence_guard_hold", "velocity command would leave the geofence")

@@ -127,10 +127,15 @@ class Orders:
 
     async def _velocity(self, vel: Vec3) -> None:
         v = self._v
-        v.fence_guard.cancel()
-        await v.driver.set_velocity(vel)
+        guard = v.fence_guard
+        guard.disarm()  # its timer is this command's to re-use
+        try:
+            await v.driver.set_velocity(vel)
+        except BaseException:
+            guard.cancel()
+            raise
         v.target = None
-        v.fence_guard.watch(vel)
+        guard.watch(vel)
 
     def hold(self) -> Order:
         self._capable("hold", "hold")

@@ -149,7 +149,8 @@ async def _compare(seed, n_fences, per_fence):
             command = _velocity(rng, fence, p, edge) if rng.random() < 0.95 else Vec3()
             guard = FenceGuard(vehicle)
             guard.watch(command)
-            got = None if guard._timer is None else guard._timer.when()
+            got = guard.due_s
+            assert got == (None if guard._timer is None else guard._timer.when())  # a fresh guard's own timer
             guard.cancel()
             want = reference_deadline(vehicle, command)
             assert got == want, (fence, p, vel_now, age_s, accel, command, got, want)
@@ -174,10 +175,10 @@ def test_a_hold_deadline_that_is_zero_arms_a_timer_for_now():
         tel = Telemetry(clock.now(), Vec3(10.0, 5.0, 1.0), Vec3(), in_air=True)  # on the east edge
         guard = FenceGuard(_Vehicle(fence, tel, None))
         guard.watch(Vec3(1.0, 0.0, 0.0))  # heading out: hold now
-        when = guard._timer.when()
+        when = guard.due_s
         guard.cancel()
         guard.watch(Vec3(-1.0, 0.0, 0.0))  # heading in: 10 s to the west edge, less the lead
-        later = guard._timer.when()
+        later = guard.due_s
         guard.cancel()
         return when, later, running_loop().time()
 
