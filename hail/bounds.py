@@ -6,6 +6,7 @@ unless the configuration sets ``clip``.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -49,6 +50,14 @@ _DEEP = 1e-8
 
 def _side(det: float, tol: float) -> int:
     return 0 if abs(det) <= tol else (1 if det > 0 else -1)
+
+
+def _literal(value: float) -> str:
+    """A finite float as source text that reads back as that very float (its ``repr``)."""
+    value = float(value)
+    if not math.isfinite(value):
+        raise ValueError(f"no literal for {value!r}")
+    return f"({value!r})"
 
 
 @dataclass(frozen=True)
@@ -102,7 +111,19 @@ class Geofence:
         return tuple((poly[i][0], poly[i][1], poly[(i + 1) % n][0] - poly[i][0], poly[(i + 1) % n][1] - poly[i][1])
                      for i in range(n))
 
+    def __getstate__(self) -> dict:
+        """The fields only: what is derived from them (generated code among it) is derived again."""
+        return {f.name: self.__dict__[f.name] for f in dataclasses.fields(self)}
+
     def contains(self, p) -> bool:
+        fn = self._contains_fn
+        if fn is not None and type(self).contains is Geofence.contains:
+            self.__dict__["contains"] = fn  # shadows this method on the instance: later calls go straight to it
+            return fn(p)
+        return self._contains(p)
+
+    def _contains(self, p) -> bool:
+        """``contains``, the loop (what the generated function unrolls)."""
         if not self.altitude_min_m <= p[2] <= self.altitude_max_m:
             return False
         edges = self._convex_edges
@@ -189,6 +210,25 @@ class Geofence:
             return None
         sign = 1.0 if geometry.signed_area(self.polygon) >= 0 else -1.0  # as _convex_edges orients
         return tuple((x1, y1, ex, ey, sign, -c[4]) for (x1, y1, ex, ey), c in zip(self._edge_vectors, convex))
+
+    @functools.cached_property
+    def _contains_fn(self):
+        """``contains`` of a convex fence as a function ``(p)`` generated for this fence: the edge loop
+        unrolled with each edge's numbers written in (a float's ``repr`` reads back as that float), the same
+        expressions in the same order. None for a concave fence, or one of more than ``_UNROLL_EDGES`` edges."""
+        edges = self._convex_edges
+        if edges is None or len(edges) > _UNROLL_EDGES:
+            return None
+        scope = {"lo_m": self.altitude_min_m, "hi_m": self.altitude_max_m}
+        tests = "".join(f"    if {_literal(dx)} * (y - {_literal(y1)}) - {_literal(dy)} * (x - {_literal(x1)}) < "
+                        f"{_literal(-tol)}:\n        return False\n" for x1, y1, dx, dy, tol in edges)
+        src = ("def contains(p):\n"
+               "    if not lo_m <= p[2] <= hi_m:\n"
+               "        return False\n"
+               "    x, y = p[0], p[1]\n" + tests +
+               "    return True\n")
+        exec(src, scope)
+        return scope["contains"]
 
     @functools.cached_property
     def _exit_time_fn(self):

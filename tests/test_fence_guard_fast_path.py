@@ -213,3 +213,38 @@ def test_a_convex_fences_generated_exit_time_is_its_loop_and_its_general_path_bi
                 generated += 1
             compared += 1
     assert generated > compared // 2
+
+
+def test_a_convex_fences_generated_containment_is_its_loop():
+    rng = random.Random(1224)
+    odd = [math.inf, -math.inf, math.nan, -0.0, 0.0, 1e300, -1e300, 5e-324]
+    compared = generated = 0
+    for fence in _fences(rng, 300):
+        assert (fence._contains_fn is None) == (not fence.convex)
+        for _ in range(20):
+            p, _edge = _position(rng, fence)
+            if rng.random() < 0.1:
+                p = Vec3(*(rng.choice(odd) if rng.random() < 0.3 else c for c in p))
+            want = fence._contains(p)
+            assert fence.contains(p) is want, (fence, p)
+            compared += 1
+        generated += fence.convex
+        assert ("contains" in fence.__dict__) == fence.convex  # the generated function, installed
+    assert generated > 100 and compared > 5000
+
+
+def test_a_fence_that_has_been_used_pickles_and_a_subclass_keeps_its_own_containment():
+    import pickle
+
+    fence = Geofence(((0.0, 0.0), (10.0, 0.0), (10.0, 10.0), (0.0, 10.0)), 0.0, 5.0)
+    assert fence.contains((5.0, 5.0, 1.0)) and fence.exit_time_s((5.0, 5.0, 1.0), (1.0, 0.0, 0.0)) == 5.0
+    copy = pickle.loads(pickle.dumps(fence))
+    assert copy == fence and copy.contains((5.0, 5.0, 1.0)) and not copy.contains((11.0, 5.0, 1.0))
+
+    class WestHalf(Geofence):
+        def contains(self, p):
+            return super().contains(p) and p[0] < 5.0
+
+    west = WestHalf(fence.polygon, 0.0, 5.0)
+    assert [west.contains((6.0, 5.0, 1.0)) for _ in range(3)] == [False] * 3
+    assert west.contains((4.0, 5.0, 1.0)) and not west.contains_path((4.0, 5.0, 1.0), (6.0, 5.0, 1.0))
