@@ -41,7 +41,7 @@ def _pieces_inside(a, b, poly) -> bool:
                for s0, s1 in zip(ts, ts[1:]))
 
 
-_UNROLL_EDGES = 64  # a convex fence of at most this many edges gets its exit time as generated code
+_UNROLL_EDGES = 64  # a convex fence of at most this many edges gets its exit time and containment as generated code
 
 # A point this far inside every edge of a convex fence (relative to the fence's largest coordinate)
 # is inside by the ray casting too: far beyond the rounding of either test.
@@ -244,12 +244,11 @@ class Geofence:
                  "polygon": self.polygon, "lo_m": self.altitude_min_m, "hi_m": self.altitude_max_m}
 
         def c(value: float) -> str:  # a constant: the float's repr reads back as that very float
-            text = repr(float(value))
             if not math.isfinite(value):  # inf, -inf, nan: no literal; through the scope
                 name = f"k{len(scope)}"
                 scope[name] = value
                 return name
-            return f"({text})"
+            return _literal(value)
 
         def crossing(x1, y1, ex, ey, sign, neg_tol) -> str:
             return (f"        wx, wy = {c(x1)} - x, {c(y1)} - y\n"
