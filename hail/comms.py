@@ -30,7 +30,7 @@ import numpy as np
 from . import clock
 from .errors import ConfigError, LinkError
 from .types import Vec3, fast_constructor
-from .vloop import expire, running_loop
+from .vloop import arm_expiry, running_loop
 
 PositionFn = Callable[[], Vec3]
 
@@ -273,16 +273,7 @@ class Radio:
         waiting = self._waiting
         waiting[msg_id] = fut
         expired: list[bool] = []  # set by the reply timer when it fires
-        if timeout_s is None:
-            timer = None
-        else:
-            # The request's deadline as a timer on its reply future. This sits on every exchange, so
-            # not asyncio.timeout, which cancels and uncancels the waiting task; but scheduled exactly
-            # as that would be (the same deadline, and call_soon when already due), so runs are unchanged.
-            now_s = loop.time()  # one read: the loop's time does not move within a callback
-            when = now_s + timeout_s
-            timer = (loop.call_at(when, expire, fut, expired) if when > now_s
-                     else loop.call_soon(expire, fut, expired))
+        timer = arm_expiry(loop, timeout_s, fut, expired)  # a timer on the reply future: on every exchange
         try:
             reply = await fut
         finally:

@@ -34,7 +34,7 @@ from .safety_monitor import SafetyMonitor, SafetySettings
 from .slot import CommandSlot
 from .streams import Broadcast
 from .types import State, Telemetry, Vec3, fast_constructor
-from .vloop import expire, running_loop
+from .vloop import arm_expiry, running_loop
 
 EventSink = Callable[[str, dict], None]
 CONNECT_GRACE_S = 1.0
@@ -478,12 +478,7 @@ class Vehicle:
         loop = running_loop()
         fut = loop.create_future()
         expired: list[bool] = []
-        timer = None
-        if limit_s is not None:
-            now_s = loop.time()
-            when = now_s + limit_s
-            timer = (loop.call_soon(expire, fut, expired) if when <= now_s
-                     else loop.call_at(when, expire, fut, expired))
+        timer = arm_expiry(loop, limit_s, fut, expired)
         try:
             if on_position:
                 if predicate(self.position):

@@ -74,6 +74,19 @@ def expire(fut: asyncio.Future, expired: list) -> None:
         fut.set_result(None)
 
 
+def arm_expiry(loop: asyncio.AbstractEventLoop, timeout_s: float | None, fut: asyncio.Future,
+               expired: list) -> asyncio.Handle | None:
+    """The deadline of a wait on ``fut``: ``expire(fut, expired)`` after ``timeout_s`` (None: no deadline).
+
+    Not ``asyncio.timeout``, which cancels and uncancels the waiting task; but scheduled exactly as
+    that would be (the same deadline, and call_soon when already due), so runs are unchanged."""
+    if timeout_s is None:
+        return None
+    now_s = loop.time()  # one read: the loop's time does not move within a callback
+    when = now_s + timeout_s
+    return loop.call_at(when, expire, fut, expired) if when > now_s else loop.call_soon(expire, fut, expired)
+
+
 def running_loop() -> asyncio.AbstractEventLoop:
     """``asyncio.get_running_loop()``, cheaply when a virtual loop runs in this thread (no getpid)."""
     return running.loop or asyncio.get_running_loop()

@@ -44,13 +44,19 @@ def _scheduled():
     return sum(not entry[2].cancelled() for entry in running_loop()._scheduled)
 
 
+def _watching(velocity: Vec3) -> tuple[_Vehicle, FenceGuard, float]:
+    """A guard over a vehicle at rest mid-square, watching ``velocity``; with the loop time it started."""
+    v = _Vehicle()
+    guard = FenceGuard(v)
+    t0 = running_loop().time()
+    v.at(5.0, 5.0)
+    guard.watch(velocity)
+    return v, guard, t0
+
+
 def test_a_deadline_moved_later_holds_at_the_later_one_only():
     async def main():
-        v = _Vehicle()
-        guard = FenceGuard(v)
-        t0 = running_loop().time()
-        v.at(5.0, 5.0)
-        guard.watch(Vec3(1.0, 0.0, 0.0))  # 5 m to the east edge: due at t0 + 4.8
+        v, guard, t0 = _watching(Vec3(1.0, 0.0, 0.0))  # 5 m to the east edge: due at t0 + 4.8
         first = guard._timer
         await clock.sleep(2.0)
         v.at(7.0, 5.0)
@@ -66,11 +72,7 @@ def test_a_deadline_moved_later_holds_at_the_later_one_only():
 
 def test_a_deadline_moved_earlier_re_arms_for_it():
     async def main():
-        v = _Vehicle()
-        guard = FenceGuard(v)
-        t0 = running_loop().time()
-        v.at(5.0, 5.0)
-        guard.watch(Vec3(-1.0, 0.0, 0.0))  # due at t0 + 4.8
+        v, guard, t0 = _watching(Vec3(-1.0, 0.0, 0.0))  # due at t0 + 4.8
         first = guard._timer
         await clock.sleep(1.0)
         v.at(4.0, 5.0)
@@ -86,10 +88,7 @@ def test_a_deadline_moved_earlier_re_arms_for_it():
 
 def test_a_disarmed_guard_never_holds_and_a_cancelled_one_leaves_no_timer():
     async def main():
-        v = _Vehicle()
-        guard = FenceGuard(v)
-        v.at(5.0, 5.0)
-        guard.watch(Vec3(1.0, 0.0, 0.0))
+        v, guard, _t0 = _watching(Vec3(1.0, 0.0, 0.0))
         guard.disarm()  # a velocity command on its way, whose driver call outlasts the deadline
         await clock.sleep(10.0)
         assert v.holds == [] and guard._timer is None
