@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import os
 import platform
+import re
+import shutil
 import signal
 import statistics
 import subprocess
@@ -50,3 +52,24 @@ def stop_process(proc: subprocess.Popen, timeout_s: float = 10.0) -> None:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+def callgrind_count(script: str, *args: str) -> tuple[int, str]:
+    """(instructions, stdout) of ``python script args`` under ``valgrind --tool=callgrind``.
+
+    A count other load on the machine does not move, once what varies from run to run is fixed: the
+    hash seed (hash order moves a count by about 1 %), the addresses where ``setarch`` is (sets and
+    dicts ordered by ``id``), and OpenBLAS's threads (numpy's; under valgrind their spinning moved a
+    count by up to 6 %)."""
+    if shutil.which("valgrind") is None:
+        raise SystemExit("valgrind is not installed (Debian: apt-get install valgrind)")
+    cmd = ["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null", sys.executable, script, *args]
+    if shutil.which("setarch"):
+        cmd = ["setarch", platform.machine(), "-R", *cmd]
+    env = {**os.environ, "PYTHONHASHSEED": "0", "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+    out = subprocess.run(cmd, capture_output=True, text=True, env=env)
+    collected = re.search(r"Collected : (\d+)", out.stderr)
+    if out.returncode != 0 or collected is None:
+        raise SystemExit(f"callgrind gave no count for {script} {' '.join(args)}:\n{out.stdout[-1000:]}"
+                         f"{out.stderr[-2000:]}")
+    return int(collected.group(1)), out.stdout

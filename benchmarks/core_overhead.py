@@ -95,6 +95,15 @@ async def time_loop(fn, args_list) -> float:
     return (time.process_time() - t0) / len(args_list)
 
 
+def command_args(n: int) -> dict[str, tuple[list, list]]:
+    """Each command's ``n`` argument tuples, for the agent (plain tuples) and for the driver (Vec3s)."""
+    gotos = [(t, s) for t, s in zip(_cycle(TARGETS, n), _cycle(SPEEDS, n))]
+    vels = [(v,) for v in _cycle(VELOCITIES, n)]
+    return {"goto": (gotos, [(hail.Vec3(*t), s) for t, s in gotos]),
+            "set_velocity": (vels, [(hail.Vec3(*v[0]),) for v in vels]),
+            "hold": ([()] * n, [()] * n)}
+
+
 def print_row(label: str, path_s: float, direct_s: float) -> None:
     p, d = path_s * 1e6, direct_s * 1e6
     print(f"  {label:<14} {p:>10.2f} {d:>10.2f} {p - d:>12.2f} {p / d:>8.1f}x")
@@ -124,16 +133,12 @@ async def main(quick: bool) -> None:
           f"geofence {len(FENCE.polygon)} vertices, limits 10 m/s (3 m/s vertical)")
     print()
 
-    gotos = [(t, s) for t, s in zip(_cycle(TARGETS, n), _cycle(SPEEDS, n))]
-    gotos_vec = [(hail.Vec3(*t), s) for t, s in gotos]  # the driver takes a Vec3
-    vels = [(v,) for v in _cycle(VELOCITIES, n)]
-    vels_vec = [(hail.Vec3(*v[0]),) for v in vels]
-    holds = [()] * n
+    per_command = command_args(n)
 
     async def compare(path, name: str) -> None:
         """goto, set_velocity and hold through ``path`` (agent or operator) against the bare driver."""
         table_head(name)
-        for label, pa, da in [("goto", gotos, gotos_vec), ("set_velocity", vels, vels_vec), ("hold", holds, holds)]:
+        for label, (pa, da) in per_command.items():
             p, d = await bench_pair(getattr(path, label), getattr(direct, label), pa, da, repeats, drivers)
             print_row(label, p, d)
 

@@ -12,13 +12,10 @@ each run's set-up. Needs valgrind (Debian: ``apt-get install valgrind``).
 
 from __future__ import annotations
 
-import os
 import re
-import shutil
-import subprocess
 import sys
 
-from _benchutil import parse_args, print_header
+from _benchutil import callgrind_count, parse_args, print_header
 
 
 def _child(runs: int) -> None:
@@ -35,14 +32,11 @@ def _child(runs: int) -> None:
 
 def _counted(runs: int) -> tuple[int, int]:
     """(legs, instructions) of a child running ``runs`` runs per row."""
-    out = subprocess.run(["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null", sys.executable,
-                          __file__, "--child", str(runs)], capture_output=True, text=True, check=True,
-                         env={**os.environ, "PYTHONHASHSEED": "0"})  # hash order moves the count by ~1 %
-    legs = re.search(r"^legs (\d+)$", out.stdout, re.M)
-    collected = re.search(r"Collected : (\d+)", out.stderr)
-    if legs is None or collected is None:
-        raise SystemExit(f"callgrind gave no count:\n{out.stderr[-2000:]}")
-    return int(legs.group(1)), int(collected.group(1))
+    instructions, stdout = callgrind_count(__file__, "--child", str(runs))
+    legs = re.search(r"^legs (\d+)$", stdout, re.M)
+    if legs is None:
+        raise SystemExit(f"the child printed no leg count:\n{stdout[-2000:]}")
+    return int(legs.group(1)), instructions
 
 
 def main() -> None:
@@ -50,8 +44,6 @@ def main() -> None:
         _child(int(sys.argv[2]))
         return
     args = parse_args(__doc__.splitlines()[0])
-    if shutil.which("valgrind") is None:
-        raise SystemExit("valgrind is not installed (Debian: apt-get install valgrind)")
     runs = 3 if args.quick else 10
     print_header("HAIL benchmark: instructions per Table I ferry leg (callgrind)")
     _, start_up = _counted(0)
