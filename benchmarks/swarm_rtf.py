@@ -10,7 +10,9 @@ the fence. The real-time factor is virtual seconds over CPU seconds of the whole
 (``time.process_time``: the machine is shared), and the cost per command is CPU seconds over
 commands sent, everything included (connect, launch, the gate, the bounds, the fence guard,
 the simulator, stop, close). The floor column is the bare asyncio skeleton of a ferry leg
-(benchmarks/_floor.py), timed in this process, for reading the figures as ratios.
+(benchmarks/_floor.py), timed in this process, for reading the figures as ratios. A last run
+sends each velocity of 1000 fenced vehicles straight to the sim driver, past the agent
+(``VelocityLoop.direct``): the simulator's and the Vehicle's telemetry path's share of a command.
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import math
 import time
 
 import hail
-from hail import Algorithm, AlgorithmContext, clock, registry, together
+from hail import Algorithm, AlgorithmContext, Vec3, clock, registry, together
 
 from _benchutil import flush, parse_args, print_header
 from _floor import floor_us_per_leg
@@ -35,6 +37,10 @@ TARGET_RTF = 5.0
 class VelocityLoop(Algorithm):
     """Every vehicle: a new velocity every ``PERIOD_S``, turning at ``TURN_RAD_S``."""
 
+    #: True: each velocity goes straight to the sim driver, past the agent (its gate, checks, bounds,
+    #: fence guard and dispatch): what the simulator itself costs under the same loop
+    direct = False
+
     def __init__(self, params=None):
         super().__init__(params)
         self.commands = 0
@@ -46,14 +52,20 @@ class VelocityLoop(Algorithm):
         await agent.wait_autonomous()
         phase = k * 0.7
         t0 = clock.now()
+        send = _driver_set_velocity(agent) if self.direct else agent.set_velocity
         while True:
             a = phase + TURN_RAD_S * (clock.now() - t0)
-            await agent.set_velocity((SPEED_M_S * math.cos(a), SPEED_M_S * math.sin(a), 0.0))
+            await send((SPEED_M_S * math.cos(a), SPEED_M_S * math.sin(a), 0.0))
             self.commands += 1
             await clock.sleep(PERIOD_S)
 
 
-def swarm_config(n: int, duration_s: float, fenced: bool) -> hail.Config:
+def _driver_set_velocity(agent):
+    driver = agent._v.driver  # the Vehicle's driver: this benchmark measures what lies under the agent
+    return lambda v: driver.set_velocity(Vec3(*v))
+
+
+def swarm_config(n: int, duration_s: float, fenced: bool, algorithm: str = "bench_velocity_loop") -> hail.Config:
     side = math.ceil(math.sqrt(n))
     vehicles = [{"id": f"v{i:04d}", "start": [-300.0 + 600.0 * (i % side) / side, -300.0 + 600.0 * (i // side) / side,
                                               10.0 + 2.0 * (i % 10)]} for i in range(n)]
@@ -66,14 +78,14 @@ def swarm_config(n: int, duration_s: float, fenced: bool) -> hail.Config:
         "world": world,
         "defaults": {"driver": "sim"},
         "vehicles": vehicles,
-        "algorithm": {"name": "bench_velocity_loop"},
+        "algorithm": {"name": algorithm},
         "run": {"duration_s": duration_s, "seed": 1, "progress": False, "log": {"dir": None}},
     })
 
 
-def timed(n: int, duration_s: float, fenced: bool) -> tuple[float, float, int, float]:
-    """(CPU s, wall s, commands, virtual s) of one run."""
-    cfg = swarm_config(n, duration_s, fenced)
+def timed(n: int, duration_s: float, fenced: bool, direct: bool = False) -> tuple[float, float, int, float]:
+    """(CPU s, wall s, commands, virtual s) of one run (``direct``: past the agent, ``VelocityLoop.direct``)."""
+    cfg = swarm_config(n, duration_s, fenced, "bench_velocity_direct" if direct else "bench_velocity_loop")
     gc.collect()
     c0, w0 = time.process_time(), time.perf_counter()
     result = hail.run(cfg, stop_on_signals=False)
@@ -89,9 +101,14 @@ class _Counted(VelocityLoop):
         return {"commands": self.commands}
 
 
+class _CountedDirect(_Counted):
+    direct = True
+
+
 def main() -> None:
     args = parse_args(__doc__.splitlines()[0])
     registry.register(registry.ALGORITHMS, "bench_velocity_loop", _Counted)
+    registry.register(registry.ALGORITHMS, "bench_velocity_direct", _CountedDirect)
     duration_s = 10.0 if args.quick else 60.0
     sizes = (10, 100, 1000) if args.quick else (10, 100, 1000, 3000)
     print_header("HAIL benchmark: swarm real-time factor under 10 Hz set_velocity (simulator, virtual time)")
@@ -107,7 +124,12 @@ def main() -> None:
             print(f"{n:>8} {'yes' if fenced else 'no':>6} {cpu:>8.2f} {wall:>8.2f} {commands:>9} {us:>8.1f} "
                   f"{us / floor_us:>8.2f} {virtual_s / cpu:>12.2f}")
             flush()
-    print(f"\ntarget: 1000 vehicles in a fence at >= {TARGET_RTF:g}x real time (<= ~20 us CPU per command)")
+    n = 1000
+    cpu, wall, commands, virtual_s = timed(n, duration_s, True, direct=True)
+    print(f"\nunder the agent: {n} vehicles in a fence, each velocity sent straight to the sim driver (no gate, "
+          f"checks, bounds or fence guard; telemetry still through the Vehicle): "
+          f"{cpu / max(1, commands) * 1e6:.1f} us/cmd, x{virtual_s / cpu:.2f} real time")
+    print(f"target: 1000 vehicles in a fence at >= {TARGET_RTF:g}x real time (<= ~20 us CPU per command)")
 
 
 if __name__ == "__main__":
