@@ -12,7 +12,7 @@ commands sent, everything included (connect, launch, the gate, the bounds, the f
 the simulator, stop, close). The floor column is the bare asyncio skeleton of a ferry leg
 (benchmarks/_floor.py), timed in this process, for reading the figures as ratios. A last run
 sends each velocity of 1000 fenced vehicles straight to the sim driver, past the agent
-(``VelocityLoop.direct``): the simulator's and the Vehicle's telemetry path's share of a command.
+(``VelocityLoop``'s ``direct`` param): the simulator's and the Vehicle's telemetry path's share of a command.
 """
 
 from __future__ import annotations
@@ -37,13 +37,12 @@ TARGET_RTF = 5.0
 class VelocityLoop(Algorithm):
     """Every vehicle: a new velocity every ``PERIOD_S``, turning at ``TURN_RAD_S``."""
 
-    #: True: each velocity goes straight to the sim driver, past the agent (its gate, checks, bounds,
-    #: fence guard and dispatch): what the simulator itself costs under the same loop
-    direct = False
-
     def __init__(self, params=None):
         super().__init__(params)
         self.commands = 0
+        # params ``direct``: each velocity goes straight to the sim driver, past the agent (its gate,
+        # checks, bounds, fence guard and dispatch): what the simulator itself costs under the same loop
+        self.direct = bool((params or {}).get("direct", False))
 
     async def run(self, ctx: AlgorithmContext) -> None:
         await together((f"vel-{a.id}", self._fly(a, k)) for k, a in enumerate(ctx.agents))
@@ -65,7 +64,7 @@ def _driver_set_velocity(agent):
     return lambda v: driver.set_velocity(Vec3(*v))
 
 
-def swarm_config(n: int, duration_s: float, fenced: bool, algorithm: str = "bench_velocity_loop") -> hail.Config:
+def swarm_config(n: int, duration_s: float, fenced: bool, direct: bool = False) -> hail.Config:
     side = math.ceil(math.sqrt(n))
     vehicles = [{"id": f"v{i:04d}", "start": [-300.0 + 600.0 * (i % side) / side, -300.0 + 600.0 * (i // side) / side,
                                               10.0 + 2.0 * (i % 10)]} for i in range(n)]
@@ -78,14 +77,14 @@ def swarm_config(n: int, duration_s: float, fenced: bool, algorithm: str = "benc
         "world": world,
         "defaults": {"driver": "sim"},
         "vehicles": vehicles,
-        "algorithm": {"name": algorithm},
+        "algorithm": {"name": "bench_velocity_loop", "params": {"direct": direct}},
         "run": {"duration_s": duration_s, "seed": 1, "progress": False, "log": {"dir": None}},
     })
 
 
 def timed(n: int, duration_s: float, fenced: bool, direct: bool = False) -> tuple[float, float, int, float]:
-    """(CPU s, wall s, commands, virtual s) of one run (``direct``: past the agent, ``VelocityLoop.direct``)."""
-    cfg = swarm_config(n, duration_s, fenced, "bench_velocity_direct" if direct else "bench_velocity_loop")
+    """(CPU s, wall s, commands, virtual s) of one run (``direct``: past the agent, as ``VelocityLoop`` says)."""
+    cfg = swarm_config(n, duration_s, fenced, direct)
     gc.collect()
     c0, w0 = time.process_time(), time.perf_counter()
     result = hail.run(cfg, stop_on_signals=False)
@@ -101,14 +100,9 @@ class _Counted(VelocityLoop):
         return {"commands": self.commands}
 
 
-class _CountedDirect(_Counted):
-    direct = True
-
-
 def main() -> None:
     args = parse_args(__doc__.splitlines()[0])
     registry.register(registry.ALGORITHMS, "bench_velocity_loop", _Counted)
-    registry.register(registry.ALGORITHMS, "bench_velocity_direct", _CountedDirect)
     duration_s = 10.0 if args.quick else 60.0
     sizes = (10, 100, 1000) if args.quick else (10, 100, 1000, 3000)
     print_header("HAIL benchmark: swarm real-time factor under 10 Hz set_velocity (simulator, virtual time)")
